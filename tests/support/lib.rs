@@ -1,0 +1,1 @@
+//! Helpers shared by Kestrel's system tests (`tests/*.rs`).
