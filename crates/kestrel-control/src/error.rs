@@ -43,7 +43,11 @@ impl ParamError {
 }
 
 /// Checks `value` is finite and strictly positive.
-pub(crate) fn positive(field: &'static str, value: f64, allowed: &'static str) -> Result<(), ParamError> {
+pub(crate) fn positive(
+    field: &'static str,
+    value: f64,
+    allowed: &'static str,
+) -> Result<(), ParamError> {
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {

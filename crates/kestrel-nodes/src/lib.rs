@@ -1,1 +1,34 @@
-//! placeholder
+//! Kestrel's task graph: the step logic of the four nodes, shared by
+//! `kestrel sim` (one process), the lockstep processes and the real-time
+//! processes.
+//!
+//! Every node works on bus message structs ([`kestrel_bus::msg`]) and takes
+//! time as integer nanoseconds: no clocks, no threads, no iceoryx2 calls, no
+//! allocation in the per-tick paths.
+//!
+//! - [`io`]: [`io::IoBackend`] and its simulator [`io::IoSim`] (plant + IMU);
+//! - [`vision`]: [`vision::PoseSource`] and the simulated camera [`vision::VisionSim`];
+//! - [`guidance`]: [`guidance::GuidanceNode`], the position law (16)–(19);
+//! - [`attitude`]: [`attitude::AttitudeNode`], the attitude law (31), (37), (41) + mixer;
+//! - [`sim`]: the in-process scheduler in the tick order of `docs/architecture.md`;
+//! - [`record`]: [`record::TrajectoryRecorder`] (CSV rows every 10 ms) and [`record::Summary`].
+//!
+//! Frames: inertial with e3 **down**, R body→inertial, quaternions `[w, x, y, z]`,
+//! Euler ZYX (R = Rz(ψ) Ry(θ) Rx(φ)).
+
+#![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
+
+pub mod attitude;
+pub mod convert;
+pub mod guidance;
+pub mod io;
+pub mod record;
+pub mod sim;
+pub mod vision;
+
+pub use attitude::AttitudeNode;
+pub use guidance::GuidanceNode;
+pub use io::{IoBackend, IoSim};
+pub use record::{Summary, TrajectoryRecorder};
+pub use sim::{SimError, SimObserver, SimResult, TickEvents};
+pub use vision::{PoseSource, VisionSim};

@@ -20,6 +20,7 @@
 //!
 //! This crate has no real-time code: it allocates freely and is never called from a fast loop.
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
+#![warn(missing_docs)]
 
 mod render;
 mod trajectory;

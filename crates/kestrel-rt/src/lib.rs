@@ -1,1 +1,41 @@
-//! x
+//! Kestrel's OS real-time helpers for the four flight processes (Linux only).
+//!
+//! - [`RtSettings`] / [`apply`]: SCHED_FIFO priority, CPU pinning and `mlockall`
+//!   for the calling thread / process. Refusals by the OS are warned about once
+//!   (with the fix) and reported in [`RtReport`]; they never abort the process.
+//! - [`ShutdownFlag`]: SIGINT/SIGTERM → an `AtomicBool`, cheap enough to poll
+//!   in the fast loop.
+//! - [`monotonic_ns`], [`sleep_until_ns`], [`cpu_time_ns`]: `CLOCK_MONOTONIC`
+//!   time stamps (the stamps of every bus message in real-time mode), absolute
+//!   sleeps and per-thread CPU time.
+//! - [`Pacer`]: absolute-deadline periodic loops that skip (and count) missed
+//!   periods instead of bursting.
+//! - [`LoopStats`]: allocation-free per-loop accounting (rate, jitter,
+//!   overruns, CPU time per iteration) with a [`LoopStats::snapshot`] for status
+//!   messages.
+//! - [`process_alive`], [`signal_process`], [`kill_process_group`],
+//!   [`set_parent_death_signal`]: what a supervisor (the launcher) needs.
+//!
+//! All times are nanoseconds of `CLOCK_MONOTONIC` unless stated otherwise.
+//! Nothing here allocates, locks or logs on the hot paths ([`Pacer::wait_next`],
+//! [`LoopStats::record`], [`ShutdownFlag::is_set`], the clock functions).
+#![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
+
+mod clock;
+mod pacer;
+mod process;
+mod settings;
+mod signal;
+mod stats;
+
+pub use clock::{
+    Clock, MonotonicClock, cpu_time_ns, monotonic_ns, process_cpu_time_ns, sleep_until_ns,
+};
+pub use pacer::{Pacer, PacerError, Tick};
+pub use process::{
+    SIGINT, SIGKILL, SIGTERM, kill_process_group, process_alive, set_parent_death_signal,
+    signal_process,
+};
+pub use settings::{RtOutcome, RtRefusal, RtReport, RtSettings, RtSettingsError, apply};
+pub use signal::ShutdownFlag;
+pub use stats::{LoopSnapshot, LoopStats};

@@ -1,1 +1,31 @@
-//! placeholder
+//! Kestrel's command-line front end. The `kestrel` binary (`src/main.rs`)
+//! parses the command line with clap and dispatches to one module per
+//! subcommand under [`cmd`] (`sim` now; `fly`, `goto`, `certify`, `plot`,
+//! `bench` are added as sibling modules).
+//!
+//! Exit codes: [`EXIT_OK`], [`EXIT_FAILURE`] for run-time failures,
+//! [`EXIT_CONFIG`] for invalid configurations or command lines (clap also uses 2).
+
+#![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
+
+pub mod cmd;
+
+/// Success.
+pub const EXIT_OK: u8 = 0;
+/// A run-time failure (IO error, ...).
+pub const EXIT_FAILURE: u8 = 1;
+/// The configuration (file or command line) is invalid.
+pub const EXIT_CONFIG: u8 = 2;
+
+/// The exit code for an error returned by a subcommand: [`EXIT_CONFIG`] when
+/// it is (or wraps) a configuration error, else [`EXIT_FAILURE`].
+pub fn exit_code_for(err: &anyhow::Error) -> u8 {
+    if err
+        .chain()
+        .any(|e| e.downcast_ref::<kestrel_config::ConfigError>().is_some())
+    {
+        EXIT_CONFIG
+    } else {
+        EXIT_FAILURE
+    }
+}

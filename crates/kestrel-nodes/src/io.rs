@@ -1,0 +1,142 @@
+//! The io node: sensors out, actuator command in, plant (or hardware) stepping.
+
+use crate::convert::arr3;
+use kestrel_bus::msg::{ActuatorCommand, Header, ImuSample, PlantTruth};
+use kestrel_plant::{
+    ActuatorInput, ImuModel, ImuParams, Plant, PlantError, PlantParams, RigidBodyState,
+};
+
+/// The io node's backend: the simulated plant ([`IoSim`]) now, hardware later.
+///
+/// Per plant tick `k` the scheduler calls, in this order: [`IoBackend::sense`]
+/// exactly once, then [`IoBackend::apply`] for a new command (if any), then
+/// [`IoBackend::step`].
+pub trait IoBackend {
+    /// Sensors at the current tick: the true state (every tick) and the IMU
+    /// sample whose latency has elapsed at this tick (if any).
+    fn sense(&mut self) -> (PlantTruth, Option<ImuSample>);
+    /// Latch the newest actuator command (held, zero-order, until replaced).
+    fn apply(&mut self, cmd: &ActuatorCommand);
+    /// Advance one plant tick with the latched command.
+    fn step(&mut self);
+    /// Current plant tick `k` (0 at start).
+    fn tick(&self) -> u64;
+    /// Current time `k · step_ns`, ns.
+    fn time_ns(&self) -> u64;
+}
+
+/// Simulated io backend: the rigid-body plant (9) with its actuator model and
+/// the IMU model. Deterministic for given parameters and seeds.
+///
+/// With ideal actuators the plant applies the command's `thrust_n` and
+/// `torque_nm`; with rotors it applies `rotor_thrust_n` (through the motor lag).
+/// A disarmed command (`armed == 0`) applies nothing.
+#[derive(Debug)]
+pub struct IoSim {
+    plant: Plant,
+    imu: ImuModel,
+    step_ns: u64,
+    input: ActuatorInput,
+    cmd_header: Header,
+    imu_seq: u64,
+}
+
+impl IoSim {
+    /// A simulator from the plant and IMU parameters and the initial state.
+    ///
+    /// # Errors
+    /// The plant crate's validation error naming the field.
+    pub fn new(
+        plant: PlantParams,
+        initial: RigidBodyState,
+        imu: ImuParams,
+    ) -> Result<Self, PlantError> {
+        let step_hz = plant.step_hz;
+        let plant = Plant::new(plant, initial)?;
+        let imu = ImuModel::new(imu, step_hz)?;
+        let step_ns = kestrel_plant::timing::step_ns_from_hz("plant.step_hz", step_hz)?;
+        Ok(Self {
+            plant,
+            imu,
+            step_ns,
+            input: ActuatorInput::disarmed(),
+            cmd_header: Header::default(),
+            imu_seq: 0,
+        })
+    }
+
+    /// The simulated plant (read only).
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    /// Plant step, ns.
+    pub fn step_ns(&self) -> u64 {
+        self.step_ns
+    }
+}
+
+impl IoBackend for IoSim {
+    fn sense(&mut self) -> (PlantTruth, Option<ImuSample>) {
+        let tick = self.plant.tick();
+        let state = *self.plant.state();
+        let applied = self.plant.applied();
+        let truth = PlantTruth {
+            header: Header {
+                stamp_ns: self.plant.time_ns(),
+                seq: tick + 1,
+                source_stamp_ns: self.cmd_header.stamp_ns,
+                source_seq: self.cmd_header.seq,
+            },
+            command_imu_stamp_ns: self.cmd_header.source_stamp_ns,
+            position_m: arr3(&state.position_m),
+            velocity_mps: arr3(&state.velocity_mps),
+            quaternion_wxyz: state.quaternion_wxyz(),
+            angular_rate_rps: arr3(&state.angular_rate_rps),
+            applied_thrust_n: applied.thrust_n,
+            applied_torque_nm: arr3(&applied.torque_nm),
+            rotor_thrust_n: applied.rotor_thrust_n,
+            ground_contact: u32::from(self.plant.ground_contact()),
+            armed: u32::from(self.input.armed),
+        };
+        let imu = self.imu.sample(tick, &state).map(|r| {
+            self.imu_seq += 1;
+            ImuSample {
+                header: Header {
+                    stamp_ns: r.stamp_ns,
+                    seq: self.imu_seq,
+                    // The PlantTruth of the tick the reading was taken at.
+                    source_stamp_ns: r.stamp_ns,
+                    source_seq: r.stamp_ns / self.step_ns + 1,
+                },
+                publish_ns: r.publish_ns,
+                quaternion_wxyz: r.quaternion_wxyz,
+                angular_rate_rps: arr3(&r.angular_rate_rps),
+            }
+        });
+        (truth, imu)
+    }
+
+    fn apply(&mut self, cmd: &ActuatorCommand) {
+        self.cmd_header = cmd.header;
+        let t = cmd.torque_nm;
+        self.input = ActuatorInput {
+            thrust_n: cmd.thrust_n,
+            torque_nm: nalgebra::Vector3::new(t[0], t[1], t[2]),
+            rotor_thrust_n: cmd.rotor_thrust_n,
+            armed: cmd.armed != 0,
+        };
+    }
+
+    fn step(&mut self) {
+        self.plant.step(&self.input);
+    }
+
+    fn tick(&self) -> u64 {
+        self.plant.tick()
+    }
+
+    fn time_ns(&self) -> u64 {
+        self.plant.time_ns()
+    }
+}

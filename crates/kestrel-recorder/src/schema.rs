@@ -1,0 +1,113 @@
+//! JSON Schemas of the logged messages (schema encoding `jsonschema`).
+//!
+//! Derived from the JSON of a default instance of each message, so the schema
+//! cannot drift from what is written: `u64`/`u32` fields become `integer`
+//! (minimum 0), `f64` fields `number`, fixed-size arrays `array` with
+//! `minItems == maxItems`, the header a nested `object`.
+
+use crate::record::{Recordable, Topic};
+use serde_json::{Map, Value, json};
+
+fn infer(v: &Value) -> Value {
+    match v {
+        Value::Null => json!({}),
+        Value::Bool(_) => json!({ "type": "boolean" }),
+        Value::Number(n) if n.is_f64() => json!({ "type": "number" }),
+        Value::Number(n) if n.is_u64() => json!({ "type": "integer", "minimum": 0 }),
+        Value::Number(_) => json!({ "type": "integer" }),
+        Value::String(_) => json!({ "type": "string" }),
+        Value::Array(items) => {
+            let item = items.first().map(infer).unwrap_or_else(|| json!({}));
+            json!({
+                "type": "array",
+                "items": item,
+                "minItems": items.len(),
+                "maxItems": items.len(),
+            })
+        }
+        Value::Object(fields) => {
+            let mut props = Map::new();
+            for (k, val) in fields {
+                props.insert(k.clone(), infer(val));
+            }
+            let required: Vec<Value> = fields.keys().map(|k| Value::String(k.clone())).collect();
+            json!({
+                "type": "object",
+                "properties": props,
+                "required": required,
+                "additionalProperties": false,
+            })
+        }
+    }
+}
+
+/// The JSON Schema of `T`'s JSON form, with `title` = its schema name.
+pub fn json_schema<T: Recordable>() -> serde_json::Result<Value> {
+    let mut buf = Vec::new();
+    T::schema_sample().write_json(&mut buf)?;
+    let sample: Value = serde_json::from_slice(&buf)?;
+    let mut schema = infer(&sample);
+    if let Value::Object(m) = &mut schema {
+        m.insert("title".into(), Value::String(T::TOPIC.schema_name().into()));
+        m.insert(
+            "$schema".into(),
+            Value::String("http://json-schema.org/draft-07/schema#".into()),
+        );
+        if T::TOPIC == Topic::Event
+            && let Some(Value::Object(props)) = m.get_mut("properties")
+        {
+            props.insert(
+                "level".into(),
+                json!({ "type": "string", "enum": ["debug", "info", "warn", "error"] }),
+            );
+        }
+    }
+    Ok(schema)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use kestrel_bus::msg::{ImuSample, ProcessStatus};
+
+    #[test]
+    fn imu_schema_shape() {
+        let s = json_schema::<ImuSample>().unwrap();
+        assert_eq!(s["title"], "kestrel.ImuSample");
+        assert_eq!(s["type"], "object");
+        assert_eq!(s["properties"]["publish_ns"]["type"], "integer");
+        assert_eq!(s["properties"]["quaternion_wxyz"]["type"], "array");
+        assert_eq!(
+            s["properties"]["quaternion_wxyz"]["items"]["type"],
+            "number"
+        );
+        assert_eq!(s["properties"]["quaternion_wxyz"]["maxItems"], 4);
+        assert_eq!(
+            s["properties"]["header"]["properties"]["stamp_ns"]["type"],
+            "integer"
+        );
+        let mut req: Vec<&str> = s["required"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_str().unwrap())
+            .collect();
+        req.sort_unstable();
+        assert_eq!(
+            req,
+            vec![
+                "angular_rate_rps",
+                "header",
+                "publish_ns",
+                "quaternion_wxyz"
+            ]
+        );
+    }
+
+    #[test]
+    fn status_text_is_a_string() {
+        let s = json_schema::<ProcessStatus>().unwrap();
+        assert_eq!(s["properties"]["last_error"]["type"], "string");
+        assert_eq!(s["properties"]["achieved_rate_hz"]["type"], "number");
+    }
+}

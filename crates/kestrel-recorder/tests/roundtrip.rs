@@ -1,0 +1,561 @@
+//! Flight log round trips, kill safety and recovery.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use kestrel_bus::msg::*;
+use kestrel_recorder::*;
+use proptest::prelude::*;
+use std::path::Path;
+
+fn hdr(stamp: u64, seq: u64) -> Header {
+    Header {
+        stamp_ns: stamp,
+        seq,
+        source_stamp_ns: stamp.saturating_sub(1_234),
+        source_seq: seq.saturating_sub(1),
+    }
+}
+
+/// One of every message, with distinct non-default values in every field.
+#[derive(Debug, Clone)]
+struct AllMessages {
+    imu: ImuSample,
+    pose: PoseSample,
+    att: AttitudeSetpoint,
+    cmd: ActuatorCommand,
+    truth: PlantTruth,
+    pos: PositionSetpoint,
+    status: ProcessStatus,
+    ack: LockstepAck,
+    event: LogEvent,
+}
+
+fn all_messages(t: u64, seq: u64, x: f64) -> AllMessages {
+    let mut status = ProcessStatus {
+        header: hdr(t + 9, seq),
+        loop_count: seq * 10,
+        overruns: 3,
+        missed_samples: 4,
+        rejected_inputs: 5,
+        failsafe_events: 6,
+        worst_latency_ns: 777_000,
+        achieved_rate_hz: 999.5 + x,
+        configured_rate_hz: 1000.0,
+        process: process_id::ATTITUDE,
+        mode: mode::FAILSAFE,
+        pid: 4242,
+        ..ProcessStatus::default()
+    };
+    status.set_last_error("pose timeout → hover (ü)");
+    AllMessages {
+        imu: ImuSample {
+            header: hdr(t, seq),
+            publish_ns: t + 500,
+            quaternion_wxyz: [0.5 + x, -0.5, 0.25, -0.125],
+            angular_rate_rps: [x, -x * 2.0, 1e-300],
+        },
+        pose: PoseSample {
+            header: hdr(t + 1, seq),
+            receive_ns: t + 20_000_000,
+            position_m: [1.0 + x, -2.5, -3.75],
+            quaternion_wxyz: [1.0, 0.0, -0.0, 0.1 * x],
+            position_std_m: 0.003,
+            valid: pose_validity::VALID,
+            has_attitude: 1,
+        },
+        att: AttitudeSetpoint {
+            header: hdr(t + 2, seq),
+            thrust_n: 9.81 * (1.0 + x),
+            thrust_vector_n: [0.1, -0.2, -9.81],
+            rd_row_major: [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0 + x],
+            omega_d_rps: [0.01, 0.02, -0.03],
+            position_error_m: [x, 0.5, -0.5],
+            virtual_state_m: [-x, 1.5, 2.5],
+            yaw_d_rad: std::f64::consts::PI,
+            limit_flags: limit_flags::TILT | limit_flags::THRUST_MAX,
+            mode: mode::NORMAL,
+        },
+        cmd: ActuatorCommand {
+            header: hdr(t + 3, seq),
+            setpoint_stamp_ns: t + 2,
+            setpoint_seq: seq,
+            pose_stamp_ns: t + 1,
+            thrust_n: 12.5 + x,
+            torque_nm: [0.001, -0.002, 0.0005],
+            rotor_thrust_n: [3.0, 3.1, 3.2, 3.3 + x],
+            armed: 1,
+            mode: mode::NORMAL,
+            saturation_flags: saturation_flags::ROTOR | saturation_flags::YAW_REDUCED,
+            reserved: 0,
+        },
+        truth: PlantTruth {
+            header: hdr(t + 4, seq + 1),
+            command_imu_stamp_ns: t,
+            position_m: [0.1, 0.2, -1.0 - x],
+            velocity_mps: [0.01, -0.02, 0.03],
+            quaternion_wxyz: [0.9, 0.1, 0.2, 0.3],
+            angular_rate_rps: [-0.1, 0.2, -0.3 * x],
+            applied_thrust_n: 12.0,
+            applied_torque_nm: [1e-3, 2e-3, 3e-3],
+            rotor_thrust_n: [2.9, 3.0, 3.1, 3.2],
+            ground_contact: 0,
+            armed: 1,
+        },
+        pos: PositionSetpoint {
+            header: hdr(t + 5, seq),
+            position_m: [1.0, 2.0, -3.0 * x],
+            yaw_rad: -1.0,
+        },
+        status,
+        ack: LockstepAck {
+            header: hdr(t + 6, seq),
+            tick: seq * 5,
+            process: process_id::VISION,
+            reserved: 0,
+        },
+        event: LogEvent {
+            stamp_ns: t + 7,
+            level: EventLevel::Warn,
+            process: process_id::GUIDANCE,
+            kind: "failsafe".into(),
+            text: format!("pose lost at seq {seq}, \"hold\""),
+        },
+    }
+}
+
+fn record_all(r: &mut FlightRecorder, m: &AllMessages) {
+    r.record(&m.imu).unwrap();
+    r.record(&m.pose).unwrap();
+    r.record(&m.att).unwrap();
+    r.record(&m.cmd).unwrap();
+    r.record(&m.truth).unwrap();
+    r.record(&m.pos).unwrap();
+    r.record(&m.status).unwrap();
+    r.record(&m.ack).unwrap();
+    r.record_event(&m.event).unwrap();
+}
+
+/// Check that `got` (9 consecutive logged messages) equals `m`, field by field.
+fn check_all(got: &[LoggedMessage], m: &AllMessages) {
+    assert_eq!(got.len(), 9);
+    let topics: Vec<&str> = got.iter().map(|g| g.topic.as_str()).collect();
+    assert_eq!(
+        topics,
+        vec![
+            "/imu",
+            "/pose",
+            "/attitude_setpoint",
+            "/actuator_command",
+            "/plant_truth",
+            "/position_setpoint",
+            "/status",
+            "/lockstep_ack",
+            "/event"
+        ]
+    );
+    assert_eq!(decode::<ImuSample>(&got[0].value).unwrap(), m.imu);
+    assert_eq!(decode::<PoseSample>(&got[1].value).unwrap(), m.pose);
+    assert_eq!(decode::<AttitudeSetpoint>(&got[2].value).unwrap(), m.att);
+    assert_eq!(decode::<ActuatorCommand>(&got[3].value).unwrap(), m.cmd);
+    assert_eq!(decode::<PlantTruth>(&got[4].value).unwrap(), m.truth);
+    assert_eq!(decode::<PositionSetpoint>(&got[5].value).unwrap(), m.pos);
+    let st = decode::<ProcessStatus>(&got[6].value).unwrap();
+    assert_eq!(st, m.status);
+    assert_eq!(st.last_error(), "pose timeout → hover (ü)");
+    assert_eq!(decode::<LockstepAck>(&got[7].value).unwrap(), m.ack);
+    assert_eq!(decode::<LogEvent>(&got[8].value).unwrap(), m.event);
+    // Times from the header stamps; publish/receive stamps where they exist.
+    assert_eq!(got[0].log_time_ns, m.imu.header.stamp_ns);
+    assert_eq!(got[0].publish_time_ns, m.imu.publish_ns);
+    assert_eq!(got[0].sequence, m.imu.header.seq as u32);
+    assert_eq!(got[1].log_time_ns, m.pose.header.stamp_ns);
+    assert_eq!(got[1].publish_time_ns, m.pose.receive_ns);
+    assert_eq!(got[4].log_time_ns, m.truth.header.stamp_ns);
+    assert_eq!(got[8].log_time_ns, m.event.stamp_ns);
+    // Field names as in the structs.
+    assert_eq!(got[0].value["header"]["stamp_ns"], m.imu.header.stamp_ns);
+    assert_eq!(got[0].value["quaternion_wxyz"][0], m.imu.quaternion_wxyz[0]);
+    assert_eq!(got[6].value["last_error"], "pose timeout → hover (ü)");
+    assert_eq!(got[8].value["level"], "warn");
+}
+
+fn opts_no_auto_flush() -> RecorderOptions {
+    RecorderOptions {
+        flush_interval_ns: u64::MAX,
+        flush_every_messages: u64::MAX,
+        ..RecorderOptions::default()
+    }
+}
+
+#[test]
+fn every_message_type_round_trips() {
+    for compression in [Compression::Zstd, Compression::Lz4, Compression::None] {
+        let tmp = tempfile::tempdir().unwrap();
+        let path = tmp.path().join("flight.mcap");
+        let mut r = FlightRecorder::create(
+            &path,
+            RecorderOptions {
+                compression,
+                ..RecorderOptions::default()
+            },
+        )
+        .unwrap();
+        let sets: Vec<AllMessages> = (0..20)
+            .map(|k| all_messages(1_000_000 * k, k + 1, k as f64 * 0.37))
+            .collect();
+        for m in &sets {
+            record_all(&mut r, m);
+        }
+        let stats = r.finish().unwrap();
+        assert_eq!(stats.total_messages, 180);
+        for t in Topic::ALL {
+            assert_eq!(stats.count(t), 20, "{t:?}");
+        }
+        let log = read_mcap_log(&path).unwrap();
+        assert!(log.complete, "{:?}", log.stopped_by);
+        assert_eq!(log.messages.len(), 180);
+        for (chunk, m) in log.messages.chunks(9).zip(&sets) {
+            check_all(chunk, m);
+        }
+        // The simple tuple reader agrees.
+        let simple = read_mcap(&path).unwrap();
+        assert_eq!(simple.len(), 180);
+        assert_eq!(simple[0].0, "/imu");
+        assert_eq!(simple[0].1, sets[0].imu.header.stamp_ns);
+        assert_eq!(simple[0].2, log.messages[0].value);
+    }
+}
+
+#[test]
+fn channels_are_json_with_jsonschema_matching_the_messages() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = tmp.path().join("flight.mcap");
+    let mut r = FlightRecorder::create(&path, RecorderOptions::default()).unwrap();
+    record_all(&mut r, &all_messages(5, 1, 0.5));
+    r.finish().unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let mut seen = 0;
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        assert_eq!(m.channel.message_encoding, "json");
+        let schema = m
+            .channel
+            .schema
+            .as_ref()
+            .expect("every channel has a schema");
+        assert_eq!(schema.encoding, "jsonschema");
+        let topic = Topic::from_name(&m.channel.topic).unwrap();
+        assert_eq!(schema.name, topic.schema_name());
+        let schema: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
+        let value: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        check_against_schema(&value, &schema, &m.channel.topic);
+        seen += 1;
+    }
+    assert_eq!(seen, 9);
+}
+
+/// A small structural JSON Schema check (type, properties, required, array length).
+fn check_against_schema(v: &serde_json::Value, s: &serde_json::Value, at: &str) {
+    match s["type"].as_str().unwrap() {
+        "object" => {
+            let obj = v
+                .as_object()
+                .unwrap_or_else(|| panic!("{at}: not an object"));
+            let props = s["properties"].as_object().unwrap();
+            let mut keys: Vec<&String> = obj.keys().collect();
+            let mut want: Vec<&String> = props.keys().collect();
+            keys.sort();
+            want.sort();
+            assert_eq!(keys, want, "{at}: fields differ from schema");
+            for req in s["required"].as_array().unwrap() {
+                assert!(
+                    obj.contains_key(req.as_str().unwrap()),
+                    "{at}: missing {req}"
+                );
+            }
+            for (k, sub) in props {
+                check_against_schema(&obj[k], sub, &format!("{at}.{k}"));
+            }
+        }
+        "array" => {
+            let arr = v.as_array().unwrap_or_else(|| panic!("{at}: not an array"));
+            assert_eq!(arr.len() as u64, s["maxItems"].as_u64().unwrap(), "{at}");
+            for (i, x) in arr.iter().enumerate() {
+                check_against_schema(x, &s["items"], &format!("{at}[{i}]"));
+            }
+        }
+        "number" => assert!(v.is_number(), "{at}: not a number"),
+        "integer" => assert!(v.is_u64() || v.is_i64(), "{at}: not an integer: {v}"),
+        "string" => {
+            assert!(v.is_string(), "{at}: not a string");
+            if let Some(allowed) = s["enum"].as_array() {
+                assert!(allowed.contains(v), "{at}: {v} not in {allowed:?}");
+            }
+        }
+        other => panic!("{at}: unexpected schema type {other}"),
+    }
+}
+
+#[test]
+fn killed_recorder_keeps_everything_up_to_the_last_flush() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = tmp.path().join("flight.mcap");
+    let mut r = FlightRecorder::create(&path, opts_no_auto_flush()).unwrap();
+    let first: Vec<AllMessages> = (0..30)
+        .map(|k| all_messages(k * 1000, k + 1, 0.1))
+        .collect();
+    for m in &first {
+        record_all(&mut r, m);
+    }
+    r.flush().unwrap();
+    assert_eq!(r.stats().unflushed_messages, 0);
+    for k in 30..40 {
+        record_all(&mut r, &all_messages(k * 1000, k + 1, 0.2));
+    }
+    assert_eq!(r.stats().unflushed_messages, 90);
+    // Simulate SIGKILL: no finish, no drop, no destructor flushing anything.
+    std::mem::forget(r);
+
+    let log = read_mcap_log(&path).unwrap();
+    assert!(!log.complete);
+    assert!(log.stopped_by.is_some());
+    assert_eq!(log.messages.len(), 30 * 9, "exactly the flushed messages");
+    for (chunk, m) in log.messages.chunks(9).zip(&first) {
+        check_all(chunk, m);
+    }
+    assert_eq!(read_mcap(&path).unwrap().len(), 270);
+
+    // And it can be rewritten into a clean file.
+    let fixed = tmp.path().join("fixed.mcap");
+    let (n, was_complete) = recover_mcap(&path, &fixed).unwrap();
+    assert_eq!((n, was_complete), (270, false));
+    let log2 = read_mcap_log(&fixed).unwrap();
+    assert!(log2.complete);
+    assert_eq!(log2.messages, log.messages);
+}
+
+#[test]
+fn killed_before_any_message_reads_as_empty() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = tmp.path().join("flight.mcap");
+    let r = FlightRecorder::create(&path, opts_no_auto_flush()).unwrap();
+    std::mem::forget(r);
+    let log = read_mcap_log(&path).unwrap();
+    assert!(!log.complete);
+    assert!(log.messages.is_empty());
+    // A zero-length file (killed before the header) is empty, not an error.
+    std::fs::write(&path, b"").unwrap();
+    assert!(read_mcap(&path).unwrap().is_empty());
+    std::fs::write(&path, b"definitely not mcap").unwrap();
+    assert!(matches!(
+        read_mcap(&path),
+        Err(RecorderError::NotMcap { .. })
+    ));
+    assert!(matches!(
+        read_mcap(tmp.path().join("missing.mcap")),
+        Err(RecorderError::Io { .. })
+    ));
+}
+
+/// Write batch A, flush (file length `la`), batch B, flush, finish. Every
+/// truncation of the file at or after `la` must still read back all of A,
+/// and whatever it reads must be a prefix of the full log.
+fn truncation_case(cut_fraction: f64, path: &Path) {
+    let mut r = FlightRecorder::create(path, opts_no_auto_flush()).unwrap();
+    for k in 0..10 {
+        record_all(&mut r, &all_messages(k * 1000, k + 1, 0.3));
+    }
+    r.flush().unwrap();
+    let la = std::fs::metadata(path).unwrap().len();
+    for k in 10..20 {
+        record_all(&mut r, &all_messages(k * 1000, k + 1, 0.4));
+    }
+    r.finish().unwrap();
+    let full = read_mcap_log(path).unwrap();
+    assert!(full.complete);
+    let bytes = std::fs::read(path).unwrap();
+    let cut = la + ((bytes.len() as u64 - la) as f64 * cut_fraction) as u64;
+    std::fs::write(path, &bytes[..cut as usize]).unwrap();
+    let part = read_mcap_log(path).unwrap();
+    assert!(
+        part.messages.len() >= 90,
+        "lost flushed messages: {}",
+        part.messages.len()
+    );
+    assert_eq!(part.messages[..], full.messages[..part.messages.len()]);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+    #[test]
+    fn truncated_files_keep_the_flushed_prefix(frac in 0.0f64..1.0) {
+        let tmp = tempfile::tempdir().unwrap();
+        truncation_case(frac, &tmp.path().join("flight.mcap"));
+    }
+}
+
+#[test]
+fn flush_policy_bounds_the_loss() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = tmp.path().join("flight.mcap");
+    let mut r = FlightRecorder::create(
+        &path,
+        RecorderOptions {
+            flush_interval_ns: 500_000_000,
+            flush_every_messages: 100_000,
+            ..RecorderOptions::default()
+        },
+    )
+    .unwrap();
+    let flushes0 = r.stats().flushes;
+    // 2.2 s of a 1 kHz IMU.
+    for k in 0..2200u64 {
+        let m = ImuSample {
+            header: hdr(k * 1_000_000, k + 1),
+            publish_ns: k * 1_000_000,
+            ..ImuSample::default()
+        };
+        r.record(&m).unwrap();
+    }
+    let s = r.stats().clone();
+    assert_eq!(s.flushes - flushes0, 4, "one flush per 0.5 s of data");
+    assert!(s.unflushed_messages <= 500);
+    std::mem::forget(r);
+    let got = read_mcap(&path).unwrap();
+    assert_eq!(got.len() as u64, 2200 - s.unflushed_messages);
+    for (i, (topic, t, v)) in got.iter().enumerate() {
+        assert_eq!(topic, "/imu");
+        assert_eq!(*t, i as u64 * 1_000_000);
+        assert_eq!(v["header"]["seq"], i as u64 + 1);
+    }
+
+    // Message-count trigger.
+    let path2 = tmp.path().join("count.mcap");
+    let mut r = FlightRecorder::create(
+        &path2,
+        RecorderOptions {
+            flush_interval_ns: u64::MAX,
+            flush_every_messages: 10,
+            ..RecorderOptions::default()
+        },
+    )
+    .unwrap();
+    for k in 0..25u64 {
+        r.record(&ImuSample {
+            header: hdr(k, k + 1),
+            ..ImuSample::default()
+        })
+        .unwrap();
+    }
+    assert_eq!(r.stats().unflushed_messages, 5);
+    std::mem::forget(r);
+    assert_eq!(read_mcap(&path2).unwrap().len(), 20);
+}
+
+#[test]
+fn poll_flush_uses_the_callers_clock() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = tmp.path().join("flight.mcap");
+    let mut r = FlightRecorder::create(
+        &path,
+        RecorderOptions {
+            flush_interval_ns: 1_000,
+            flush_every_messages: u64::MAX,
+            ..RecorderOptions::default()
+        },
+    )
+    .unwrap();
+    assert!(!r.poll_flush(10_000).unwrap(), "nothing to flush");
+    r.record(&PositionSetpoint {
+        header: hdr(7, 1),
+        ..PositionSetpoint::default()
+    })
+    .unwrap();
+    assert!(!r.poll_flush(10_500).unwrap(), "interval not elapsed");
+    assert!(r.poll_flush(11_000).unwrap());
+    assert_eq!(r.stats().unflushed_messages, 0);
+    std::mem::forget(r);
+    assert_eq!(read_mcap(&path).unwrap().len(), 1);
+}
+
+#[test]
+fn dropping_the_recorder_finishes_the_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = tmp.path().join("flight.mcap");
+    {
+        let mut r = FlightRecorder::create(&path, opts_no_auto_flush()).unwrap();
+        record_all(&mut r, &all_messages(1, 1, 0.0));
+    }
+    let log = read_mcap_log(&path).unwrap();
+    assert!(log.complete);
+    assert_eq!(log.messages.len(), 9);
+}
+
+#[test]
+fn options_are_validated() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = tmp.path().join("x.mcap");
+    for (opts, field) in [
+        (
+            RecorderOptions {
+                flush_interval_ns: 0,
+                ..RecorderOptions::default()
+            },
+            "flush_interval_ns",
+        ),
+        (
+            RecorderOptions {
+                flush_every_messages: 0,
+                ..RecorderOptions::default()
+            },
+            "flush_every_messages",
+        ),
+        (
+            RecorderOptions {
+                chunk_size_bytes: 10,
+                ..RecorderOptions::default()
+            },
+            "chunk_size_bytes",
+        ),
+    ] {
+        let e = FlightRecorder::create(&path, opts).unwrap_err();
+        assert!(e.to_string().contains(field), "{e}");
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+    /// Any finite values survive the JSON round trip bit for bit.
+    #[test]
+    fn arbitrary_truth_round_trips(
+        stamp in any::<u64>(), seq in any::<u64>(),
+        p in proptest::array::uniform3(-1e12f64..1e12),
+        q in proptest::array::uniform4(-1.0f64..1.0),
+        flags in any::<u32>(),
+    ) {
+        let m = PlantTruth {
+            header: hdr(stamp, seq),
+            command_imu_stamp_ns: stamp / 3,
+            position_m: p,
+            velocity_mps: [p[2], p[0], p[1]],
+            quaternion_wxyz: q,
+            angular_rate_rps: [q[0], q[1], q[2]],
+            applied_thrust_n: p[0] * 1e-9,
+            applied_torque_nm: [1e-310, -0.0, p[1]],
+            rotor_thrust_n: q,
+            ground_contact: flags,
+            armed: flags.rotate_left(7),
+        };
+        let mut buf = Vec::new();
+        m.write_json(&mut buf).unwrap();
+        let v: serde_json::Value = serde_json::from_slice(&buf).unwrap();
+        let back: PlantTruth = decode(&v).unwrap();
+        prop_assert_eq!(back.header, m.header);
+        for (a, b) in back.position_m.iter().zip(&m.position_m) {
+            prop_assert_eq!(a.to_bits(), b.to_bits());
+        }
+        for (a, b) in back.applied_torque_nm.iter().zip(&m.applied_torque_nm) {
+            prop_assert_eq!(a.to_bits(), b.to_bits());
+        }
+        prop_assert_eq!(back, m);
+    }
+}

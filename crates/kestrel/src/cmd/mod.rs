@@ -1,0 +1,4 @@
+//! One module per `kestrel` subcommand; each exposes a clap `Args` struct and
+//! a `run(args) -> anyhow::Result<()>`.
+
+pub mod sim;
