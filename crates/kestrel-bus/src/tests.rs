@@ -425,3 +425,46 @@ fn status_text_round_trips_over_the_bus() {
     assert_eq!(got.last_error(), "pose stale: 120 ms");
     assert_eq!(got.process, process_id::GUIDANCE);
 }
+
+#[test]
+fn messages_have_no_padding() {
+    use core::mem::size_of;
+    type A3 = [f64; 3];
+    type A4 = [f64; 4];
+    let h = size_of::<Header>();
+    assert_eq!(h, 4 * size_of::<u64>());
+    assert_eq!(
+        size_of::<ImuSample>(),
+        h + 8 + size_of::<A4>() + size_of::<A3>()
+    );
+    assert_eq!(
+        size_of::<PoseSample>(),
+        h + 8 + size_of::<A3>() + size_of::<A4>() + 8 + 4 + 4
+    );
+    assert_eq!(
+        size_of::<AttitudeSetpoint>(),
+        h + 8 + size_of::<A3>() + size_of::<[f64; 9]>() + 3 * size_of::<A3>() + 8 + 4 + 4
+    );
+    assert_eq!(
+        size_of::<ActuatorCommand>(),
+        h + 3 * 8 + 8 + size_of::<A3>() + size_of::<A4>() + 4 * 4
+    );
+    assert_eq!(
+        size_of::<PlantTruth>(),
+        h + 8
+            + 2 * size_of::<A3>()
+            + size_of::<A4>()
+            + size_of::<A3>()
+            + 8
+            + size_of::<A3>()
+            + size_of::<A4>()
+            + 4
+            + 4
+    );
+    assert_eq!(size_of::<PositionSetpoint>(), h + size_of::<A3>() + 8);
+    assert_eq!(
+        size_of::<ProcessStatus>(),
+        h + 6 * 8 + 2 * 8 + 4 * 4 + STATUS_TEXT_LEN
+    );
+    assert_eq!(size_of::<LockstepAck>(), h + 8 + 4 + 4);
+}

@@ -21,7 +21,8 @@ fn unique(tag: &str) -> String {
     )
 }
 
-/// A helper process, killed (SIGKILL) and reaped on drop.
+/// A helper process; on drop its stdin is closed and it is reaped (killed
+/// first if the test is failing).
 struct Helper {
     child: Child,
     stdin: Option<ChildStdin>,
@@ -68,8 +69,12 @@ impl Helper {
 
 impl Drop for Helper {
     fn drop(&mut self) {
+        // Close stdin: every role then exits by itself (and releases its
+        // iceoryx2 resources); the helper's own 120 s watchdog bounds this.
         self.stdin.take();
-        let _ = self.child.kill();
+        if std::thread::panicking() {
+            let _ = self.child.kill();
+        }
         let _ = self.child.wait();
     }
 }
