@@ -35,6 +35,7 @@
 //! [`WaitOutcome::Terminated`] or [`termination_requested`].
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
 
+pub mod baseline;
 pub mod bus;
 pub mod convert;
 pub mod msg;

@@ -227,6 +227,14 @@ impl StackConfig {
         latency_ticks("camera.latency_ms", self.camera.latency_ms, self.step_ns()).unwrap_or(0)
     }
 
+    /// Thrust margin εg of the stability proof (52)/(76), N: `certify.thrust_margin_n`, or
+    /// 10 % of the hover thrust m g when absent.
+    pub fn certify_thrust_margin_n(&self) -> f64 {
+        self.certify
+            .thrust_margin_n
+            .unwrap_or(0.1 * self.vehicle.mass_kg * self.vehicle.gravity_mps2)
+    }
+
     /// Number of plant ticks of the scenario: `round(duration_s × step_hz)`.
     pub fn duration_ticks(&self) -> u64 {
         let t = (self.scenario.duration_s * self.plant.step_hz).round();

@@ -21,12 +21,14 @@
 
 mod build;
 pub mod error;
+pub mod failsafe;
 mod validate;
 
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 pub use error::{ConfigError, FieldError};
+pub use failsafe::{FailsafeSection, GeofenceSection, PoseGateSection, SafeOutput};
 pub use validate::{latency_ticks, period_ticks, step_ns_of};
 
 /// The whole stack's configuration (one TOML file).
@@ -61,6 +63,35 @@ pub struct StackConfig {
     /// `[processes.*]`: per-process OS settings. Default: none.
     #[serde(default)]
     pub processes: ProcessesSection,
+    /// `[certify]`: constants of the stability analysis (`kestrel certify`). Default: see
+    /// [`CertifySection`].
+    #[serde(default)]
+    pub certify: CertifySection,
+    /// `[failsafe]`: failsafe timeouts and actions (see [`failsafe`]). Default: sane values.
+    #[serde(default)]
+    pub failsafe: FailsafeSection,
+    /// `[geofence]`: flight volume for setpoints, inertial (e3 down), m. Default ±100 m.
+    #[serde(default)]
+    pub geofence: GeofenceSection,
+    /// `[pose_gate]`: pose validation before the position law. Default: see [`PoseGateSection`].
+    #[serde(default)]
+    pub pose_gate: PoseGateSection,
+}
+
+/// `[certify]`: the constants the paper's stability proof (Section 6) leaves free.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CertifySection {
+    /// Thrust margin εg of (52)/(76), N, with 0 < εg < m g: the proof's thrust bounds are
+    /// T_min = εg and T_max = 2 m g − εg. Default: 10 % of m g
+    /// ([`StackConfig::certify_thrust_margin_n`]).
+    #[serde(default)]
+    pub thrust_margin_n: Option<f64>,
+    /// Stated bound on the attitude-error angle γ of R̃ = Rdᵀ R, degrees in (0, 180):
+    /// c = cos(γ/2) in Assumption 2 (56). Default: none, c as the proof derives it
+    /// from (52)–(53) and (77)–(81).
+    #[serde(default)]
+    pub max_attitude_error_deg: Option<f64>,
 }
 
 /// `[vehicle]`: the rigid body of plant (9).
@@ -339,6 +370,15 @@ pub struct StackSection {
     /// Spin window of "sleep_spin", µs (≤ 1 000 000). Default 50.
     #[serde(default = "default_spin_us")]
     pub spin_us: u32,
+    /// Real-time mode: how long io holds the vehicle "on the stand" (plant at
+    /// t = 0) waiting for the first armed `ActuatorCommand` before giving up
+    /// with an error, s (finite, > 0, ≤ 3600). Default 10.
+    #[serde(default = "default_arm_timeout_s")]
+    pub arm_timeout_s: f64,
+}
+
+fn default_arm_timeout_s() -> f64 {
+    10.0
 }
 
 fn default_instance() -> String {
@@ -356,6 +396,7 @@ impl Default for StackSection {
             instance: default_instance(),
             wait_strategy: WaitStrategySetting::default(),
             spin_us: default_spin_us(),
+            arm_timeout_s: default_arm_timeout_s(),
         }
     }
 }

@@ -408,3 +408,28 @@ fn key_path_ignores_comments_after_table_headers() {
     let e = parse(&text.replace("kx = 0.1", "kx = 0.1\nkz = 1.0"), "bad.toml").unwrap_err();
     assert_eq!(e.field(), Some("position.kz"), "{e}");
 }
+
+#[test]
+fn certify_section_defaults_and_validation() {
+    let c = base();
+    assert_eq!(c.certify, CertifySection::default());
+    let mg = c.vehicle.mass_kg * c.vehicle.gravity_mps2;
+    assert_relative_eq!(c.certify_thrust_margin_n(), 0.1 * mg);
+    let c = plus("[certify]\nthrust_margin_n = 3.0\nmax_attitude_error_deg = 45.0\n").unwrap();
+    assert_eq!(c.certify.thrust_margin_n, Some(3.0));
+    assert_eq!(c.certify_thrust_margin_n(), 3.0);
+    assert_eq!(c.certify.max_attitude_error_deg, Some(45.0));
+    assert_field(
+        plus(&format!("[certify]\nthrust_margin_n = {}\n", mg + 1.0)),
+        "certify.thrust_margin_n",
+    );
+    assert_field(
+        plus("[certify]\nthrust_margin_n = 0.0\n"),
+        "certify.thrust_margin_n",
+    );
+    assert_field(
+        plus("[certify]\nmax_attitude_error_deg = 180.0\n"),
+        "certify.max_attitude_error_deg",
+    );
+    assert_field(plus("[certify]\nbogus = 1.0\n"), "certify.bogus");
+}

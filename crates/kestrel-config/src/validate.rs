@@ -170,6 +170,26 @@ impl StackConfig {
             ));
         }
 
+        // [certify]
+        if let Some(eg) = self.certify.thrust_margin_n
+            && !(eg.is_finite() && eg > 0.0 && eg < hover_n)
+        {
+            return Err(FieldError::num(
+                "certify.thrust_margin_n",
+                eg,
+                format!("must satisfy 0 < thrust_margin_n < m g = {hover_n} N"),
+            ));
+        }
+        if let Some(a) = self.certify.max_attitude_error_deg
+            && !(a.is_finite() && a > 0.0 && a < 180.0)
+        {
+            return Err(FieldError::num(
+                "certify.max_attitude_error_deg",
+                a,
+                "must satisfy 0 < max_attitude_error_deg < 180",
+            ));
+        }
+
         // [attitude]
         let eps = self.attitude.epsilon;
         if !(eps.is_finite() && eps > 0.0 && eps <= 1.0) {
@@ -374,12 +394,23 @@ impl StackConfig {
                 "must be <= 1000000 (1 s)",
             ));
         }
+        let t = self.stack.arm_timeout_s;
+        if !(t.is_finite() && t > 0.0 && t <= 3600.0) {
+            return Err(FieldError::text(
+                "stack.arm_timeout_s",
+                t,
+                "must be a finite number of seconds in (0, 3600]",
+            ));
+        }
 
         // [processes]
         process("io", &self.processes.io)?;
         process("attitude", &self.processes.attitude)?;
         process("guidance", &self.processes.guidance)?;
         process("vision", &self.processes.vision)?;
+
+        // [failsafe], [geofence], [pose_gate]
+        self.validate_failsafe()?;
 
         // The library crates' own checks (defence in depth; the checks above
         // should already have caught everything they reject).

@@ -1,8 +1,16 @@
 //! Stability analysis helpers (paper Sections 4 and 6).
 //!
-//! Partial: the linear closed loop (21)–(22) and eigenvalue helpers. The
-//! singular-perturbation bound ε* of Section 6 (eqs. (65)–(71)) comes with a later issue.
+//! The linear closed loop (21)–(22) and eigenvalue helpers, plus:
+//! - [`bound`]: the paper's singular-perturbation bound ε* of Section 6 (eqs. (51)–(81));
+//! - [`linear`]: the whole loop linearised about hover (continuous time);
+//! - [`sampled`]: that linearisation as deployed (sampled loops, latencies, lifted over the
+//!   common period).
+//!
 //! These functions are analysis tools, not hot-path code; they may allocate.
+
+pub mod bound;
+pub mod linear;
+pub mod sampled;
 
 use nalgebra::linalg::Schur;
 use nalgebra::{Complex, DMatrix, Dim, Matrix, Matrix3, SMatrix, Storage};

@@ -2,12 +2,15 @@
 //! quad-X mixer, run on every IMU sample.
 
 use crate::convert::{from_row_major, rotation_of_quaternion, vec3};
+use crate::failsafe::{
+    AttitudeFailsafeParams, AttitudeMode, EventQueue, FailsafeEvent, SETPOINT_MODE_LAND, TimedEvent,
+};
 use kestrel_bus::msg::{ActuatorCommand, AttitudeSetpoint, Header, ImuSample, mode};
 use kestrel_config::StackConfig;
 use kestrel_control::ParamError;
 use kestrel_control::attitude::{AttitudeController, AttitudeInput, AttitudeParams};
 use kestrel_control::mixer::{MixerParams, QuadXMixer};
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Rotation3, Vector3};
 
 /// Attitude: owns the [`AttitudeController`] and, when configured, the
 /// [`QuadXMixer`]. Holds the newest [`AttitudeSetpoint`].
@@ -19,6 +22,20 @@ use nalgebra::{Matrix3, Vector3};
 /// the mixer's saturation bits.
 ///
 /// Before the first setpoint: disarmed, zero output, mode `STARTING`.
+///
+/// Failsafes ([`crate::failsafe`]; enabled by [`AttitudeNode::from_config`] and
+/// [`AttitudeNode::with_failsafe`], off with [`AttitudeNode::new`]):
+/// - setpoint older than `setpoint_timeout_ns` at the IMU sample's `publish_ns`,
+///   or a LAND setpoint ([`SETPOINT_MODE_LAND`]) → landing: Rd = Rz(ψd of the
+///   last setpoint) (e3 vertical), Ωd = 0, thrust
+///   [`AttitudeFailsafeParams::landing_thrust_n`]; mode `FAILSAFE`. A fresh
+///   `NORMAL` setpoint resumes normal control;
+/// - ground contact ([`AttitudeNode::on_ground_contact`]) while landing →
+///   disarmed (mode `DISARMED`) until [`AttitudeNode::rearm`];
+/// - no IMU sample for `imu_timeout_ns` ([`AttitudeNode::on_tick`]) or a sample
+///   that old → the safe output; fresh samples resume.
+///
+/// Events are queued ([`AttitudeNode::pop_event`]) for the process's log.
 #[derive(Debug, Clone)]
 pub struct AttitudeNode {
     ctrl: AttitudeController,
@@ -28,6 +45,25 @@ pub struct AttitudeNode {
     omega_d_rps: Vector3<f64>,
     last_imu_stamp_ns: Option<u64>,
     seq: u64,
+    fs: AttitudeFailsafeParams,
+    fs_mode: AttitudeMode,
+    ground_contact: bool,
+    last_cmd: ActuatorCommand,
+    events: EventQueue,
+    counters: AttitudeCounters,
+}
+
+/// Counters of the attitude node for `ProcessStatus`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct AttitudeCounters {
+    /// Setpoints rejected (non-finite fields).
+    pub rejected_setpoints: u64,
+    /// IMU samples rejected (non-finite fields).
+    pub rejected_imu: u64,
+    /// Commands whose mixer output saturated (`saturation_flags != 0`); reported, not hidden.
+    pub saturated_commands: u64,
+    /// Setpoints received whose position law hit a limit (`limit_flags != 0`).
+    pub limited_setpoints: u64,
 }
 
 impl AttitudeNode {
@@ -36,6 +72,18 @@ impl AttitudeNode {
     /// # Errors
     /// The control crate's parameter error naming the field.
     pub fn new(params: AttitudeParams, mixer: Option<MixerParams>) -> Result<Self, ParamError> {
+        Self::with_failsafe(params, mixer, AttitudeFailsafeParams::disabled())
+    }
+
+    /// An attitude node with failsafes `fs`.
+    ///
+    /// # Errors
+    /// The control crate's parameter error naming the field.
+    pub fn with_failsafe(
+        params: AttitudeParams,
+        mixer: Option<MixerParams>,
+        fs: AttitudeFailsafeParams,
+    ) -> Result<Self, ParamError> {
         Ok(Self {
             ctrl: AttitudeController::new(params)?,
             mixer: mixer.map(QuadXMixer::new).transpose()?,
@@ -44,6 +92,12 @@ impl AttitudeNode {
             omega_d_rps: Vector3::zeros(),
             last_imu_stamp_ns: None,
             seq: 0,
+            fs,
+            fs_mode: AttitudeMode::Starting,
+            ground_contact: false,
+            last_cmd: ActuatorCommand::default(),
+            events: EventQueue::default(),
+            counters: AttitudeCounters::default(),
         })
     }
 
@@ -52,11 +106,23 @@ impl AttitudeNode {
     /// # Errors
     /// The control crate's parameter error naming the field.
     pub fn from_config(cfg: &StackConfig) -> Result<Self, ParamError> {
-        Self::new(cfg.attitude_params(), cfg.mixer_params())
+        Self::with_failsafe(
+            cfg.attitude_params(),
+            cfg.mixer_params(),
+            AttitudeFailsafeParams::from_config(cfg),
+        )
     }
 
-    /// The newest setpoint (replaces the previous one).
+    /// The newest setpoint (replaces the previous one). A setpoint with a
+    /// non-finite thrust, Rd or Ωd is rejected (counted, event queued).
     pub fn on_setpoint(&mut self, sp: &AttitudeSetpoint) {
+        if !setpoint_is_finite(sp) {
+            self.counters.rejected_setpoints += 1;
+            self.events
+                .push(sp.header.stamp_ns, FailsafeEvent::SetpointRejected);
+            return;
+        }
+        self.counters.limited_setpoints += u64::from(sp.limit_flags != 0);
         self.rd = from_row_major(&sp.rd_row_major);
         self.omega_d_rps = vec3(&sp.omega_d_rps);
         self.setpoint = Some(*sp);
@@ -77,6 +143,31 @@ impl AttitudeNode {
             .last_imu_stamp_ns
             .map_or(0.0, |t| imu.header.stamp_ns.saturating_sub(t) as f64 * 1e-9);
         self.last_imu_stamp_ns = Some(imu.header.stamp_ns);
+        let now = imu.publish_ns;
+        if !imu_is_finite(imu) {
+            // Hold the previous output for this sample (the IMU watchdog
+            // catches a sensor that keeps failing).
+            self.counters.rejected_imu += 1;
+            self.events.push(now, FailsafeEvent::ImuRejected);
+            return ActuatorCommand {
+                header,
+                ..self.last_cmd
+            };
+        }
+        if let Some(to) = self.fs.imu_timeout_ns {
+            let age = now.saturating_sub(imu.header.stamp_ns);
+            if age > to {
+                return self.imu_lost(header, age);
+            }
+        }
+        if self.fs_mode == AttitudeMode::ImuLost {
+            self.events.push(now, FailsafeEvent::ImuRestored);
+            self.fs_mode = if self.setpoint.is_some() {
+                AttitudeMode::Normal
+            } else {
+                AttitudeMode::Starting
+            };
+        }
         let Some(sp) = self.setpoint else {
             return ActuatorCommand {
                 header,
@@ -84,35 +175,179 @@ impl AttitudeNode {
                 ..ActuatorCommand::default()
             };
         };
+        let landing_since = self.update_mode(&sp, now);
+        if self.fs_mode == AttitudeMode::Disarmed {
+            return self.remember(ActuatorCommand {
+                header,
+                setpoint_stamp_ns: sp.header.stamp_ns,
+                setpoint_seq: sp.header.seq,
+                pose_stamp_ns: sp.header.source_stamp_ns,
+                armed: 0,
+                mode: mode::DISARMED,
+                ..ActuatorCommand::default()
+            });
+        }
+        let (rd, omega_d_rps, thrust_n, cmd_mode) = match landing_since {
+            None => (self.rd, self.omega_d_rps, sp.thrust_n, mode::NORMAL),
+            Some(since) => (
+                Matrix3::from(Rotation3::from_axis_angle(&Vector3::z_axis(), sp.yaw_d_rad)),
+                Vector3::zeros(),
+                self.fs.landing_thrust_n(now.saturating_sub(since)),
+                mode::FAILSAFE,
+            ),
+        };
         let out = self.ctrl.update(
             &AttitudeInput {
                 r: rotation_of_quaternion(&imu.quaternion_wxyz),
                 omega_rps: vec3(&imu.angular_rate_rps),
-                rd: self.rd,
-                omega_d_rps: self.omega_d_rps,
+                rd,
+                omega_d_rps,
             },
             dt_s,
         );
         let torque = out.torque_nm;
         let (rotor_thrust_n, saturation_flags) = match &self.mixer {
             Some(m) => {
-                let mix = m.mix(sp.thrust_n, &torque);
+                let mix = m.mix(thrust_n, &torque);
                 (mix.rotor_thrust_n, mix.saturation.bits())
             }
             None => ([0.0; 4], 0),
         };
-        ActuatorCommand {
+        self.counters.saturated_commands += u64::from(saturation_flags != 0);
+        self.remember(ActuatorCommand {
             header,
             setpoint_stamp_ns: sp.header.stamp_ns,
             setpoint_seq: sp.header.seq,
             pose_stamp_ns: sp.header.source_stamp_ns,
-            thrust_n: sp.thrust_n,
+            thrust_n,
             torque_nm: [torque.x, torque.y, torque.z],
             rotor_thrust_n,
             armed: 1,
-            mode: mode::NORMAL,
+            mode: cmd_mode,
             saturation_flags,
             reserved: 0,
+        })
+    }
+
+    /// IMU watchdog, to be called when no IMU sample arrived (e.g. on the
+    /// process's wait timeout, or every plant tick in sim) at node time
+    /// `now_ns`: if the newest sample is older than the IMU timeout, returns
+    /// the safe output (every call while stale), else `None`. Never fires
+    /// before the first sample, nor when disarmed.
+    pub fn on_tick(&mut self, now_ns: u64) -> Option<ActuatorCommand> {
+        let to = self.fs.imu_timeout_ns?;
+        let last = self.last_imu_stamp_ns?;
+        let age = now_ns.saturating_sub(last);
+        if age <= to || self.fs_mode == AttitudeMode::Disarmed {
+            return None;
+        }
+        self.seq += 1;
+        let header = Header {
+            stamp_ns: now_ns,
+            seq: self.seq,
+            ..Header::default()
+        };
+        Some(self.imu_lost(header, age))
+    }
+
+    /// Ground contact as reported by io (sim: `PlantTruth::ground_contact`;
+    /// hardware: a landing detector). Only used while landing.
+    pub fn on_ground_contact(&mut self, contact: bool) {
+        self.ground_contact = contact;
+    }
+
+    /// Re-arm after a landing disarm: normal control resumes on the next IMU
+    /// sample if the newest setpoint is fresh (else the landing failsafe
+    /// engages again). No effect in other modes.
+    pub fn rearm(&mut self, now_ns: u64) {
+        if self.fs_mode == AttitudeMode::Disarmed {
+            self.fs_mode = AttitudeMode::Normal;
+            self.events.push(now_ns, FailsafeEvent::Rearmed);
         }
     }
+
+    /// Current failsafe mode.
+    pub fn failsafe_mode(&self) -> AttitudeMode {
+        self.fs_mode
+    }
+
+    /// Counters for `ProcessStatus` (rejections, saturations).
+    pub fn counters(&self) -> &AttitudeCounters {
+        &self.counters
+    }
+
+    /// Failsafe activations since start (`ProcessStatus::failsafe_events`).
+    pub fn failsafe_events(&self) -> u64 {
+        self.events.activations()
+    }
+
+    /// The next queued event, oldest first (log it; copy its text into
+    /// `ProcessStatus::last_error`).
+    pub fn pop_event(&mut self) -> Option<TimedEvent> {
+        self.events.pop()
+    }
+
+    fn remember(&mut self, cmd: ActuatorCommand) -> ActuatorCommand {
+        self.last_cmd = cmd;
+        cmd
+    }
+
+    fn imu_lost(&mut self, header: Header, age_ns: u64) -> ActuatorCommand {
+        if self.fs_mode != AttitudeMode::ImuLost {
+            self.fs_mode = AttitudeMode::ImuLost;
+            self.events
+                .push(header.stamp_ns, FailsafeEvent::ImuStale { age_ns });
+        }
+        let cmd = self.fs.safe_output.command(header);
+        self.remember(cmd)
+    }
+
+    /// Setpoint-driven transitions at node time `now`; returns the landing
+    /// start time while landing.
+    fn update_mode(&mut self, sp: &AttitudeSetpoint, now: u64) -> Option<u64> {
+        let age = now.saturating_sub(sp.header.stamp_ns);
+        let fresh = self.fs.setpoint_timeout_ns.is_none_or(|to| age <= to);
+        match self.fs_mode {
+            AttitudeMode::Starting | AttitudeMode::Normal | AttitudeMode::ImuLost => {
+                if sp.mode == SETPOINT_MODE_LAND {
+                    self.fs_mode = AttitudeMode::Landing { since_ns: now };
+                    self.events.push(now, FailsafeEvent::LandRequested);
+                } else if !fresh {
+                    self.fs_mode = AttitudeMode::Landing { since_ns: now };
+                    self.events
+                        .push(now, FailsafeEvent::SetpointStale { age_ns: age });
+                } else {
+                    self.fs_mode = AttitudeMode::Normal;
+                }
+            }
+            AttitudeMode::Landing { .. } => {
+                if sp.mode == mode::NORMAL && fresh {
+                    self.fs_mode = AttitudeMode::Normal;
+                    self.events.push(now, FailsafeEvent::SetpointsResumed);
+                }
+            }
+            AttitudeMode::Disarmed => {}
+        }
+        if let AttitudeMode::Landing { since_ns } = self.fs_mode {
+            if self.ground_contact && self.fs.disarm_on_ground {
+                self.fs_mode = AttitudeMode::Disarmed;
+                self.events.push(now, FailsafeEvent::LandedDisarmed);
+                return None;
+            }
+            return Some(since_ns);
+        }
+        None
+    }
+}
+
+fn setpoint_is_finite(sp: &AttitudeSetpoint) -> bool {
+    sp.thrust_n.is_finite()
+        && sp.yaw_d_rad.is_finite()
+        && sp.rd_row_major.iter().all(|v| v.is_finite())
+        && sp.omega_d_rps.iter().all(|v| v.is_finite())
+}
+
+fn imu_is_finite(imu: &ImuSample) -> bool {
+    imu.quaternion_wxyz.iter().all(|v| v.is_finite())
+        && imu.angular_rate_rps.iter().all(|v| v.is_finite())
 }

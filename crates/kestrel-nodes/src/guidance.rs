@@ -2,9 +2,14 @@
 //! paper, run on poses and publishing [`AttitudeSetpoint`]s.
 
 use crate::convert::{arr3, row_major};
-use kestrel_bus::msg::{
-    AttitudeSetpoint, Header, PoseSample, PositionSetpoint, mode, pose_validity,
+use crate::failsafe::{
+    EventQueue, FailsafeEvent, SETPOINT_MODE_LAND, TimedEvent, VisionMonitor, VisionState,
 };
+use crate::validate::{
+    PoseGate, PoseGateParams, PoseReject, PoseRejectCounts, SetpointGate, SetpointReject,
+    SetpointRejectCounts,
+};
+use kestrel_bus::msg::{AttitudeSetpoint, Header, PoseSample, PositionSetpoint, mode};
 use kestrel_config::{GuidanceTrigger, StackConfig};
 use kestrel_control::ParamError;
 use kestrel_control::position::{PositionController, PositionInput, PositionParams};
@@ -22,6 +27,14 @@ use nalgebra::Vector3;
 ///
 /// The first update resets the law's virtual state to the first position error,
 /// q(0) = ξ(0) (α(0) = 0), as in the paper.
+///
+/// Safety ([`GuidanceSafety`]): every pose passes a [`PoseGate`] first
+/// (rejected poses never reach the law; per-reason counters), operator
+/// setpoints a [`SetpointGate`] (geofence, yaw range). Vision loss
+/// ([`GuidanceNode::check_vision`], called on the guidance period): hold the
+/// last setpoint for `vision_hold_ns`, then publish LAND setpoints
+/// ([`SETPOINT_MODE_LAND`]) so attitude's landing failsafe takes over; the
+/// first valid pose afterwards restarts the law (q = ξ, like the first pose).
 #[derive(Debug, Clone)]
 pub struct GuidanceNode {
     ctrl: PositionController,
@@ -33,11 +46,60 @@ pub struct GuidanceNode {
     last_update_ns: Option<u64>,
     started: bool,
     seq: u64,
+    gate: PoseGate,
+    sp_gate: SetpointGate,
+    vision: VisionMonitor,
+    last_setpoint: Option<AttitudeSetpoint>,
+    limited_updates: u64,
+    events: EventQueue,
+}
+
+/// Validation and vision-loss parameters of a [`GuidanceNode`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GuidanceSafety {
+    /// Pose gate.
+    pub pose_gate: PoseGateParams,
+    /// Geofence lower corner, inertial (e3 down), m.
+    pub geofence_min_m: [f64; 3],
+    /// Geofence upper corner, inertial (e3 down), m.
+    pub geofence_max_m: [f64; 3],
+    /// No accepted pose for this long → vision lost, ns.
+    pub vision_timeout_ns: u64,
+    /// Hold time before LAND setpoints, ns.
+    pub vision_hold_ns: u64,
+}
+
+impl Default for GuidanceSafety {
+    /// The defaults of `[pose_gate]`, `[geofence]` and `[failsafe]`.
+    fn default() -> Self {
+        let g = kestrel_config::GeofenceSection::default();
+        let f = kestrel_config::FailsafeSection::default();
+        Self {
+            pose_gate: PoseGateParams::default(),
+            geofence_min_m: g.min_m,
+            geofence_max_m: g.max_m,
+            vision_timeout_ns: kestrel_config::failsafe::ms_to_ns(f.vision_timeout_ms),
+            vision_hold_ns: kestrel_config::failsafe::ms_to_ns(f.vision_hold_ms),
+        }
+    }
+}
+
+impl GuidanceSafety {
+    /// From a (validated) config.
+    pub fn from_config(cfg: &StackConfig) -> Self {
+        Self {
+            pose_gate: PoseGateParams::from_config(cfg),
+            geofence_min_m: cfg.geofence.min_m,
+            geofence_max_m: cfg.geofence.max_m,
+            vision_timeout_ns: cfg.vision_timeout_ns(),
+            vision_hold_ns: cfg.vision_hold_ns(),
+        }
+    }
 }
 
 impl GuidanceNode {
     /// A guidance node with setpoint `chi_d_m` (m, inertial, e3 down) and yaw
-    /// `yaw_d_rad` (rad).
+    /// `yaw_d_rad` (rad), with the default [`GuidanceSafety`].
     ///
     /// # Errors
     /// The control crate's parameter error naming the field.
@@ -46,6 +108,26 @@ impl GuidanceNode {
         trigger: GuidanceTrigger,
         chi_d_m: Vector3<f64>,
         yaw_d_rad: f64,
+    ) -> Result<Self, ParamError> {
+        Self::with_safety(
+            params,
+            trigger,
+            chi_d_m,
+            yaw_d_rad,
+            GuidanceSafety::default(),
+        )
+    }
+
+    /// As [`GuidanceNode::new`] with explicit validation / vision-loss parameters.
+    ///
+    /// # Errors
+    /// The control crate's parameter error naming the field.
+    pub fn with_safety(
+        params: PositionParams,
+        trigger: GuidanceTrigger,
+        chi_d_m: Vector3<f64>,
+        yaw_d_rad: f64,
+        safety: GuidanceSafety,
     ) -> Result<Self, ParamError> {
         Ok(Self {
             ctrl: PositionController::new(params)?,
@@ -57,6 +139,12 @@ impl GuidanceNode {
             last_update_ns: None,
             started: false,
             seq: 0,
+            gate: PoseGate::new(safety.pose_gate),
+            sp_gate: SetpointGate::new(safety.geofence_min_m, safety.geofence_max_m),
+            vision: VisionMonitor::new(safety.vision_timeout_ns, safety.vision_hold_ns),
+            last_setpoint: None,
+            limited_updates: 0,
+            events: EventQueue::default(),
         })
     }
 
@@ -65,11 +153,12 @@ impl GuidanceNode {
     /// # Errors
     /// The control crate's parameter error naming the field.
     pub fn from_config(cfg: &StackConfig) -> Result<Self, ParamError> {
-        Self::new(
+        Self::with_safety(
             cfg.position_params(),
             cfg.guidance.trigger,
             cfg.setpoint_m(),
             cfg.yaw_d_rad(),
+            GuidanceSafety::from_config(cfg),
         )
     }
 
@@ -83,7 +172,22 @@ impl GuidanceNode {
     /// law's velocity estimate — is continuous and the step in χd does not
     /// produce a thrust spike through α (a choice of this implementation; the
     /// paper only treats a constant χd). The next update does not propagate q.
+    ///
+    /// Setpoints failing the [`SetpointGate`] are ignored (and counted); use
+    /// [`GuidanceNode::submit_position_setpoint`] to get the reason for the log.
     pub fn on_position_setpoint(&mut self, sp: &PositionSetpoint) {
+        let _ = self.submit_position_setpoint(sp);
+    }
+
+    /// As [`GuidanceNode::on_position_setpoint`], returning why a setpoint was rejected.
+    ///
+    /// # Errors
+    /// The [`SetpointReject`] reason (non-finite, outside the geofence, yaw out of range).
+    pub fn submit_position_setpoint(
+        &mut self,
+        sp: &PositionSetpoint,
+    ) -> Result<(), SetpointReject> {
+        self.sp_gate.admit(sp)?;
         let new = Vector3::new(sp.position_m[0], sp.position_m[1], sp.position_m[2]);
         if self.started {
             let delta = new - self.chi_d_m;
@@ -92,21 +196,47 @@ impl GuidanceNode {
         }
         self.chi_d_m = new;
         self.yaw_d_rad = sp.yaw_rad;
+        Ok(())
     }
 
-    /// A new pose. Invalid or not newer than the previous pose: ignored
-    /// (`None`). With trigger `pose` runs the law and returns the setpoint,
-    /// stamped at the pose's `receive_ns`; with `fixed_rate` only stores it.
+    /// A new pose, judged at the pose's own `receive_ns` (see
+    /// [`GuidanceNode::on_pose_at`]). Rejected by the [`PoseGate`] (invalid,
+    /// not newer than the previous pose, ...): ignored (`None`). With trigger
+    /// `pose` runs the law and returns the setpoint, stamped at the pose's
+    /// `receive_ns`; with `fixed_rate` only stores it.
     pub fn on_pose(&mut self, pose: &PoseSample) -> Option<AttitudeSetpoint> {
-        if pose.valid != pose_validity::VALID {
-            return None;
+        self.on_pose_at(pose, pose.receive_ns)
+    }
+
+    /// As [`GuidanceNode::on_pose`], with the gate's age/future checks made
+    /// at the node time `now_ns` (what a process should call).
+    pub fn on_pose_at(&mut self, pose: &PoseSample, now_ns: u64) -> Option<AttitudeSetpoint> {
+        self.admit_pose(pose, now_ns).ok().flatten()
+    }
+
+    /// As [`GuidanceNode::on_pose_at`], returning why a pose was rejected
+    /// (for the log line; the reason is also counted in [`GuidanceNode::pose_rejects`]).
+    ///
+    /// # Errors
+    /// The [`PoseReject`] reason.
+    pub fn admit_pose(
+        &mut self,
+        pose: &PoseSample,
+        now_ns: u64,
+    ) -> Result<Option<AttitudeSetpoint>, PoseReject> {
+        self.gate.admit(pose, now_ns)?;
+        if self.vision.is_reacquisition(now_ns) {
+            self.events.push(now_ns, FailsafeEvent::VisionRestored);
+            self.started = false;
+            self.last_pose_stamp_ns = None;
+            self.last_update_ns = None;
         }
-        if let Some(prev) = self.newest_pose
-            && pose.header.stamp_ns <= prev.header.stamp_ns
-        {
-            return None;
-        }
+        self.vision.on_accept(now_ns);
         self.newest_pose = Some(*pose);
+        Ok(self.run_on_pose(pose))
+    }
+
+    fn run_on_pose(&mut self, pose: &PoseSample) -> Option<AttitudeSetpoint> {
         match self.trigger {
             GuidanceTrigger::Pose => {
                 let dt_s = self
@@ -123,7 +253,12 @@ impl GuidanceNode {
     /// a pose received, runs the law on the newest pose and returns the
     /// setpoint stamped `now_ns`; otherwise `None`.
     pub fn on_tick(&mut self, now_ns: u64) -> Option<AttitudeSetpoint> {
-        if self.trigger != GuidanceTrigger::FixedRate {
+        if self.trigger != GuidanceTrigger::FixedRate
+            || matches!(
+                self.vision.state(),
+                VisionState::Hold { .. } | VisionState::Land
+            )
+        {
             return None;
         }
         let pose = self.newest_pose?;
@@ -131,6 +266,85 @@ impl GuidanceNode {
             .last_update_ns
             .map_or(0.0, |t| ns_to_s(now_ns.saturating_sub(t)));
         Some(self.update(&pose, now_ns, dt_s))
+    }
+
+    /// Vision-loss check at node time `now_ns`; call it on the guidance
+    /// period (also with trigger `pose`, e.g. on the wait timeout). Returns,
+    /// while vision is lost: during the hold the last setpoint re-stamped at
+    /// `now_ns` (mode `FAILSAFE`, Ωd = 0: same thrust and direction), after it
+    /// a LAND setpoint (mode [`SETPOINT_MODE_LAND`], Rd = Rz(ψd), Ωd = 0).
+    /// `None` while poses arrive (or before the first one).
+    pub fn check_vision(&mut self, now_ns: u64) -> Option<AttitudeSetpoint> {
+        if let Some(ev) = self.vision.poll(now_ns) {
+            self.events.push(now_ns, ev);
+        }
+        let mode_out = match self.vision.state() {
+            VisionState::Hold { .. } => mode::FAILSAFE,
+            VisionState::Land => SETPOINT_MODE_LAND,
+            VisionState::Starting | VisionState::Tracking => return None,
+        };
+        let last = self.last_setpoint?;
+        self.seq += 1;
+        let mut sp = AttitudeSetpoint {
+            header: Header {
+                stamp_ns: now_ns,
+                seq: self.seq,
+                ..last.header
+            },
+            omega_d_rps: [0.0; 3],
+            mode: mode_out,
+            ..last
+        };
+        if mode_out == SETPOINT_MODE_LAND {
+            let rd = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), last.yaw_d_rad);
+            sp.rd_row_major = row_major(rd.matrix());
+            sp.thrust_vector_n = [0.0, 0.0, last.thrust_n];
+        }
+        Some(sp)
+    }
+
+    /// Vision state (for the status/log).
+    pub fn vision_state(&self) -> VisionState {
+        self.vision.state()
+    }
+
+    /// Bus mode for `ProcessStatus::mode`.
+    pub fn bus_mode(&self) -> u32 {
+        match self.vision.state() {
+            VisionState::Starting => mode::STARTING,
+            VisionState::Tracking => mode::NORMAL,
+            VisionState::Hold { .. } | VisionState::Land => mode::FAILSAFE,
+        }
+    }
+
+    /// Per-reason counts of rejected poses.
+    pub fn pose_rejects(&self) -> &PoseRejectCounts {
+        self.gate.counts()
+    }
+
+    /// Per-reason counts of rejected operator setpoints.
+    pub fn setpoint_rejects(&self) -> &SetpointRejectCounts {
+        self.sp_gate.counts()
+    }
+
+    /// All rejected inputs (`ProcessStatus::rejected_inputs`).
+    pub fn rejected_inputs(&self) -> u64 {
+        self.gate.counts().total() + self.sp_gate.counts().total()
+    }
+
+    /// Law updates where a thrust or tilt limit acted (`limit_flags != 0`); reported, not hidden.
+    pub fn limited_updates(&self) -> u64 {
+        self.limited_updates
+    }
+
+    /// Failsafe activations since start (`ProcessStatus::failsafe_events`).
+    pub fn failsafe_events(&self) -> u64 {
+        self.events.activations()
+    }
+
+    /// The next queued event, oldest first.
+    pub fn pop_event(&mut self) -> Option<TimedEvent> {
+        self.events.pop()
     }
 
     fn update(&mut self, pose: &PoseSample, now_ns: u64, dt_s: f64) -> AttitudeSetpoint {
@@ -150,7 +364,8 @@ impl GuidanceNode {
         );
         self.last_update_ns = Some(now_ns);
         self.seq += 1;
-        AttitudeSetpoint {
+        self.limited_updates += u64::from(out.limits.bits() != 0);
+        let sp = AttitudeSetpoint {
             header: Header {
                 stamp_ns: now_ns,
                 seq: self.seq,
@@ -166,7 +381,9 @@ impl GuidanceNode {
             yaw_d_rad: self.yaw_d_rad,
             limit_flags: out.limits.bits(),
             mode: mode::NORMAL,
-        }
+        };
+        self.last_setpoint = Some(sp);
+        sp
     }
 }
 

@@ -20,15 +20,18 @@
 
 pub mod attitude;
 pub mod convert;
+pub mod failsafe;
+pub mod faults;
 pub mod guidance;
 pub mod io;
 pub mod record;
 pub mod sim;
+pub mod validate;
 pub mod vision;
 
 pub use attitude::AttitudeNode;
 pub use guidance::GuidanceNode;
 pub use io::{IoBackend, IoSim};
-pub use record::{Summary, TrajectoryRecorder};
+pub use record::{AlignedRecorder, Epoch, Summary, TrajectoryRecorder};
 pub use sim::{SimError, SimObserver, SimResult, TickEvents};
 pub use vision::{PoseSource, VisionSim};

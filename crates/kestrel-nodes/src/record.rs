@@ -14,6 +14,7 @@ use kestrel_bus::msg::{ActuatorCommand, AttitudeSetpoint, PlantTruth, PositionSe
 use kestrel_config::StackConfig;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
 use std::io::Write;
 
 /// The CSV header: the required columns, then extra ones.
@@ -321,5 +322,151 @@ impl TrajectoryRecorder {
         serde_json::to_writer_pretty(&mut w, &self.summary)?;
         writeln!(w)?;
         w.flush()
+    }
+}
+
+/// Where the time axis of an [`AlignedRecorder`] starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Epoch {
+    /// Stamps are simulated time already (`kestrel sim`, lockstep): t = stamp − `0`.
+    Fixed(u64),
+    /// Real-time flight: the first `PlantTruth` with `armed == 1` (the release
+    /// from the stand) is t = 0; truths before it (the vehicle held on the
+    /// stand) are not recorded as rows.
+    FirstArmedTruth,
+}
+
+/// Feeds a [`TrajectoryRecorder`] from bus samples that arrive topic by topic,
+/// in any interleaving of topics (each topic in publish order), associating
+/// them by **stamp**: the row of tick k uses `PlantTruth(k)` and the newest
+/// `AttitudeSetpoint` / `ActuatorCommand` stamped `<= t_k`; truth k is only
+/// processed once a later truth has arrived ([`AlignedRecorder::advance`] with
+/// `keep >= 1`). A reader that drains the truth topic *before* the setpoint
+/// and command topics therefore has every item stamped `<= t_k` by then in
+/// lockstep (they are published before truth k+1). `kestrel sim` feeds it too
+/// (through its [`crate::SimObserver`] impl), so `kestrel sim` and
+/// `kestrel fly` produce their files with the very same association.
+///
+/// Operator setpoints (the guidance's *applied* `PositionSetpoint`s, stamped
+/// at the guidance update that applied them) change χd for rows stamped at or
+/// after them.
+#[derive(Debug, Clone)]
+pub struct AlignedRecorder {
+    rec: TrajectoryRecorder,
+    epoch: Epoch,
+    epoch_ns: Option<u64>,
+    truths: VecDeque<PlantTruth>,
+    setpoints: VecDeque<AttitudeSetpoint>,
+    commands: VecDeque<ActuatorCommand>,
+    position_setpoints: VecDeque<PositionSetpoint>,
+    last_time_ns: Option<u64>,
+}
+
+impl AlignedRecorder {
+    /// Wrap `rec` with the time origin `epoch`.
+    pub fn new(rec: TrajectoryRecorder, epoch: Epoch) -> Self {
+        let epoch_ns = match epoch {
+            Epoch::Fixed(e) => Some(e),
+            Epoch::FirstArmedTruth => None,
+        };
+        Self {
+            rec,
+            epoch,
+            epoch_ns,
+            truths: VecDeque::with_capacity(4096),
+            setpoints: VecDeque::with_capacity(256),
+            commands: VecDeque::with_capacity(4096),
+            position_setpoints: VecDeque::new(),
+            last_time_ns: None,
+        }
+    }
+
+    /// The stamp taken as t = 0, ns (None until known).
+    pub fn epoch_ns(&self) -> Option<u64> {
+        self.epoch_ns
+    }
+
+    /// Time of the newest truth received, relative to the epoch, ns.
+    pub fn latest_time_ns(&self) -> Option<u64> {
+        self.last_time_ns
+    }
+
+    /// A `PlantTruth` (every plant tick, in order).
+    pub fn push_truth(&mut self, truth: &PlantTruth) {
+        if self.epoch_ns.is_none() {
+            if self.epoch == Epoch::FirstArmedTruth && truth.armed == 0 {
+                return;
+            }
+            self.epoch_ns = Some(truth.header.stamp_ns);
+        }
+        let e = self.epoch_ns.unwrap_or(0);
+        if truth.header.stamp_ns < e {
+            return;
+        }
+        self.last_time_ns = Some(truth.header.stamp_ns - e);
+        self.truths.push_back(*truth);
+    }
+
+    /// An `AttitudeSetpoint` (in publish order).
+    pub fn push_setpoint(&mut self, sp: &AttitudeSetpoint) {
+        self.setpoints.push_back(*sp);
+    }
+
+    /// An `ActuatorCommand` (in publish order).
+    pub fn push_command(&mut self, c: &ActuatorCommand) {
+        self.commands.push_back(*c);
+    }
+
+    /// A `PositionSetpoint` applied by guidance (stamped when applied).
+    pub fn push_position_setpoint(&mut self, sp: &PositionSetpoint) {
+        self.position_setpoints.push_back(*sp);
+    }
+
+    /// Turn queued truths into rows, keeping the newest `keep` truths queued
+    /// (`keep = 1` in lockstep: truth k waits for truth k+1).
+    pub fn advance(&mut self, keep: usize) {
+        while self.truths.len() > keep {
+            let Some(t) = self.truths.pop_front() else {
+                break;
+            };
+            let tk = t.header.stamp_ns;
+            while let Some(p) = self.position_setpoints.front() {
+                if p.header.stamp_ns > tk {
+                    break;
+                }
+                self.rec.on_position_setpoint(p);
+                self.position_setpoints.pop_front();
+            }
+            let mut shifted = t;
+            shifted.header.stamp_ns = tk - self.epoch_ns.unwrap_or(0);
+            self.rec.on_truth(&shifted);
+            while let Some(sp) = self.setpoints.front() {
+                if sp.header.stamp_ns > tk {
+                    break;
+                }
+                self.rec.on_setpoint(sp);
+                self.setpoints.pop_front();
+            }
+            while let Some(c) = self.commands.front() {
+                if c.header.stamp_ns > tk {
+                    break;
+                }
+                self.rec.on_command(c);
+                self.commands.pop_front();
+            }
+        }
+    }
+
+    /// Process everything queued, complete the last row and the summary, and
+    /// return the recorder.
+    pub fn finish(mut self) -> TrajectoryRecorder {
+        self.advance(0);
+        self.rec.finish();
+        self.rec
+    }
+
+    /// The wrapped recorder (rows completed so far).
+    pub fn recorder(&self) -> &TrajectoryRecorder {
+        &self.rec
     }
 }

@@ -13,10 +13,12 @@
 //! to the observer, so a 30 s run reports the state at exactly 30 s.
 //! The loop does not allocate.
 
-use crate::record::TrajectoryRecorder;
-use crate::{AttitudeNode, GuidanceNode, IoBackend, IoSim, PoseSource, VisionSim};
+pub use crate::faults::{
+    FaultReport, FaultWindow, Faults, PoseFault, PoseInjection, run_with_faults,
+};
+use crate::record::{AlignedRecorder, Epoch, TrajectoryRecorder};
 use kestrel_bus::msg::{ActuatorCommand, AttitudeSetpoint, ImuSample, PlantTruth, PoseSample};
-use kestrel_config::{FieldError, GuidanceTrigger, StackConfig};
+use kestrel_config::{FieldError, StackConfig};
 
 /// Why a simulation could not start.
 #[derive(Debug, thiserror::Error)]
@@ -55,6 +57,10 @@ pub trait SimObserver {
     /// Called once per tick, and once more for the final state (with no
     /// outputs). Must not assume anything about allocation-freedom of the loop.
     fn on_tick(&mut self, events: &TickEvents<'_>);
+
+    /// A failsafe or validation event of a node (see
+    /// [`crate::failsafe::FailsafeEvent`]), shown as it happens. Default: ignored.
+    fn on_event(&mut self, _event: &crate::failsafe::TimedEvent) {}
 }
 
 /// An observer that ignores everything.
@@ -74,6 +80,19 @@ impl SimObserver for TrajectoryRecorder {
         if let Some(c) = ev.command {
             self.on_command(c);
         }
+    }
+}
+
+impl SimObserver for AlignedRecorder {
+    fn on_tick(&mut self, ev: &TickEvents<'_>) {
+        self.push_truth(ev.truth);
+        if let Some(sp) = ev.setpoint {
+            self.push_setpoint(sp);
+        }
+        if let Some(c) = ev.command {
+            self.push_command(c);
+        }
+        self.advance(1);
     }
 }
 
@@ -104,82 +123,19 @@ pub fn run<O: SimObserver + ?Sized>(
     cfg: &StackConfig,
     observer: &mut O,
 ) -> Result<SimResult, SimError> {
-    cfg.validate()?;
-    let plant_params = cfg.plant_params();
-    let step_hz = plant_params.step_hz;
-    let mut io = IoSim::new(plant_params, cfg.initial_state(), cfg.imu_params())?;
-    let mut vision = VisionSim::new(cfg.camera_params(), step_hz)?;
-    let mut guidance = GuidanceNode::from_config(cfg)?;
-    let mut attitude = AttitudeNode::from_config(cfg)?;
-    let n = cfg.duration_ticks();
-    let fixed_rate = cfg.guidance.trigger == GuidanceTrigger::FixedRate;
-    let guidance_period = cfg.guidance_period_ticks().max(1);
-    let mut result = SimResult {
-        ticks: n,
-        duration_s: n as f64 * io.step_ns() as f64 * 1e-9,
-        final_truth: PlantTruth::default(),
-        imu_samples: 0,
-        poses: 0,
-        setpoints: 0,
-        pose_dropouts: 0,
-    };
-    for k in 0..n {
-        // 1. io: sensors at t_k.
-        let (truth, imu) = io.sense();
-        // 2. vision.
-        let pose = vision.on_truth(&truth);
-        // 3. guidance.
-        let mut setpoint = pose.as_ref().and_then(|p| guidance.on_pose(p));
-        if fixed_rate
-            && k % guidance_period == 0
-            && let Some(sp) = guidance.on_tick(truth.header.stamp_ns)
-        {
-            setpoint = Some(sp);
-        }
-        if let Some(sp) = &setpoint {
-            attitude.on_setpoint(sp);
-        }
-        // 4. attitude.
-        let command = imu.as_ref().map(|s| attitude.on_imu(s));
-        observer.on_tick(&TickEvents {
-            tick: k,
-            truth: &truth,
-            imu: imu.as_ref(),
-            pose: pose.as_ref(),
-            setpoint: setpoint.as_ref(),
-            command: command.as_ref(),
-        });
-        result.imu_samples += u64::from(imu.is_some());
-        result.poses += u64::from(pose.is_some());
-        result.setpoints += u64::from(setpoint.is_some());
-        // 5. io: apply the newest command (ZOH) and step to t_{k+1}.
-        if let Some(c) = &command {
-            io.apply(c);
-        }
-        io.step();
-    }
-    let (truth, _) = io.sense();
-    observer.on_tick(&TickEvents {
-        tick: n,
-        truth: &truth,
-        imu: None,
-        pose: None,
-        setpoint: None,
-        command: None,
-    });
-    result.final_truth = truth;
-    result.pose_dropouts = vision.dropouts();
-    Ok(result)
+    // The one scheduler loop, with no fault injected (failsafes armed but,
+    // on a fault-free run, never firing).
+    crate::faults::run_with_faults(cfg, &crate::faults::Faults::none(), observer).map(|r| r.sim)
 }
 
 /// Run the scenario of `cfg` with a [`TrajectoryRecorder`] (rows every 10 ms)
-/// and return both.
+/// and return both. The recorder is fed through an [`AlignedRecorder`]
+/// (association by stamp), exactly as `kestrel fly` feeds it from the bus.
 ///
 /// # Errors
 /// [`SimError`] if the configuration or a parameter is invalid.
 pub fn run_recorded(cfg: &StackConfig) -> Result<(SimResult, TrajectoryRecorder), SimError> {
-    let mut rec = TrajectoryRecorder::for_config(cfg);
+    let mut rec = AlignedRecorder::new(TrajectoryRecorder::for_config(cfg), Epoch::Fixed(0));
     let result = run(cfg, &mut rec)?;
-    rec.finish();
-    Ok((result, rec))
+    Ok((result, rec.finish()))
 }

@@ -8,7 +8,22 @@
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
 
+pub mod certify;
 pub mod cmd;
+pub mod plot;
+pub mod process;
+
+/// A bad command-line argument detected after parsing (exit code [`EXIT_CONFIG`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct UsageError(pub String);
+
+impl std::fmt::Display for UsageError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for UsageError {}
 
 /// Success.
 pub const EXIT_OK: u8 = 0;
@@ -22,7 +37,7 @@ pub const EXIT_CONFIG: u8 = 2;
 pub fn exit_code_for(err: &anyhow::Error) -> u8 {
     if err
         .chain()
-        .any(|e| e.downcast_ref::<kestrel_config::ConfigError>().is_some())
+        .any(|e| e.downcast_ref::<kestrel_config::ConfigError>().is_some() || e.is::<UsageError>())
     {
         EXIT_CONFIG
     } else {

@@ -15,6 +15,17 @@ struct Cli {
 enum Command {
     /// Simulate a scenario in one process (the four nodes in tick order).
     Sim(kestrel::cmd::sim::SimArgs),
+    /// Launch the four flight processes, fly the scenario, record it, stop everything.
+    Fly(kestrel::cmd::fly::FlyArgs),
+    /// Send a position setpoint to a running stack (`kestrel fly`).
+    Goto(kestrel::cmd::goto::GotoArgs),
+    /// Stability analysis of a configuration: the paper's bound, hover linearisation, as deployed.
+    Certify(kestrel::certify::CertifyArgs),
+    /// Draw the paper's Figures 2-4 (PNG and SVG) from a run folder.
+    Plot(kestrel::plot::PlotArgs),
+    /// Run one flight process (multi-call form used by `kestrel fly`).
+    #[command(hide = true)]
+    Process(kestrel::process::ProcessCmd),
 }
 
 fn main() -> ExitCode {
@@ -24,10 +35,18 @@ fn main() -> ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
         )
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Sim(args) => kestrel::cmd::sim::run(&args),
+        Command::Fly(args) => kestrel::cmd::fly::run(&args),
+        Command::Goto(args) => kestrel::cmd::goto::run(&args),
+        Command::Certify(args) => kestrel::certify::run(&args),
+        Command::Plot(args) => kestrel::plot::run(&args),
+        Command::Process(p) => {
+            return kestrel::process::exit_with(p.role, kestrel::process::run(p.role, &p.args));
+        }
     };
     match result {
         Ok(()) => ExitCode::from(kestrel::EXIT_OK),

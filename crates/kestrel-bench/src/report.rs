@@ -1,0 +1,423 @@
+//! The `kestrel bench` report: terminal table, ratio lines, goals and the
+//! `--json` document.
+//!
+//! # JSON schema `kestrel.bench.v1` (stable keys)
+//! ```text
+//! {
+//!   "schema": "kestrel.bench.v1",
+//!   "config": { BenchPlan: "duration_s", "warmup_s", "imu_rate_hz", "camera_rate_hz",
+//!               "wait_strategies", "rt", "cpus", "priority", "baselines" },
+//!   "message_bytes": 96,
+//!   "runs": [ { "key": "poll", "wait_strategy": "poll" | "event" | {"sleep_spin": {"spin_us": N}},
+//!               "rt": { "requested": bool, "applied": bool, "detail": "..." },
+//!               "histograms": { "hop.imu_to_attitude": SUMMARY, "e2e.sensor_to_motor": SUMMARY, ... },
+//!               "loops": { "<process>": { "rate_hz", "period_ns", "iterations", "overruns",
+//!                                         "missed_periods", "unrecorded_hops" } } } ],
+//!   "baselines": { "<transport>.<wait>" (e.g. "iceoryx2.poll", "uds.block"):
+//!                  { "transport", "wait", "rate_hz", "message_bytes",
+//!                    "one_hop": SUMMARY, "two_hop": SUMMARY, "rt": "...", "peer_rt_applied": bool } },
+//!   "ratios": { "<run key>.<name>": { "numerator", "denominator", "statistic": "p50",
+//!                                      "value": f64 | null } },
+//!   "goals": [ { "name", "description", "value": f64 | null, "target": f64,
+//!                "comparison": "<=" | ">=" | "<", "met": bool | null } ]
+//! }
+//! SUMMARY = { "p50_ns", "p90_ns", "p99_ns", "p999_ns", "max_ns", "min_ns", "mean_ns", "count", "lost" }
+//! ```
+//! Ratio names per run: `sensor_to_motor_vs_iceoryx2_two_hop` (Kestrel / raw),
+//! `imu_to_attitude_vs_iceoryx2_one_hop` (Kestrel / raw), `uds_two_hop_vs_sensor_to_motor`,
+//! `udp_two_hop_vs_sensor_to_motor`, `uds_one_hop_vs_imu_to_attitude`,
+//! `udp_one_hop_vs_imu_to_attitude` (baseline / Kestrel). Goals (reported, not
+//! enforced): `<run>.sensor_to_motor_within_2x_raw` (≤ 2), `<run>.poll_p99_us`
+//! (< 10 µs, poll runs only, on `hop.imu_to_attitude`), `<run>.uds_over_kestrel` and
+//! `<run>.udp_over_kestrel` (≥ 10, two-hop p50 over sensor→motor p50).
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+use kestrel_bus::WaitStrategy;
+
+use crate::baseline::{BaselineResult, BaselineWait, Transport, baseline_key};
+use crate::histogram::{HistogramSet, LatencySummary};
+use crate::plan::{BenchPlan, RunSpec, wait_key};
+use crate::recorder::{HopId, LoopCounters};
+
+/// Schema name of the JSON document.
+pub const SCHEMA: &str = "kestrel.bench.v1";
+
+/// Real-time state of a run.
+#[derive(Debug, Clone, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub struct RtInfo {
+    /// SCHED_FIFO / pinning requested.
+    pub requested: bool,
+    /// Every requested setting applied in every process.
+    pub applied: bool,
+    /// One line per process of what was applied or refused.
+    pub detail: String,
+}
+
+/// One run of the stack (filled by the stack side).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RunReport {
+    /// [`RunSpec::key`], e.g. `"poll"`, `"event.rt"`.
+    pub key: String,
+    /// The wait strategy of every process.
+    pub wait_strategy: WaitStrategy,
+    /// RT state.
+    pub rt: RtInfo,
+    /// Histogram name ([`HopId::name`], `loop.<process>.*`) → summary.
+    pub histograms: BTreeMap<String, LatencySummary>,
+    /// Process → loop counters.
+    pub loops: BTreeMap<String, LoopCounters>,
+}
+
+impl RunReport {
+    /// A run report from the histograms and loop counters collected from the
+    /// processes (e.g. [`HistogramSet::read_logs`] and
+    /// [`crate::read_loop_counters`] of the run's directory).
+    pub fn new(
+        spec: RunSpec,
+        rt: RtInfo,
+        histograms: &HistogramSet,
+        loops: BTreeMap<String, LoopCounters>,
+    ) -> Self {
+        Self {
+            key: spec.key(),
+            wait_strategy: spec.wait_strategy,
+            rt,
+            histograms: histograms.summaries(),
+            loops,
+        }
+    }
+
+    fn hop(&self, id: HopId) -> Option<&LatencySummary> {
+        self.histograms.get(id.name()).filter(|s| s.count > 0)
+    }
+}
+
+/// One baseline in the report.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BaselineReport {
+    /// The transport.
+    pub transport: Transport,
+    /// How both processes waited.
+    pub wait: BaselineWait,
+    /// Message rate, Hz.
+    pub rate_hz: f64,
+    /// Message size, bytes.
+    pub message_bytes: usize,
+    /// One-way latency, ns.
+    pub one_hop: LatencySummary,
+    /// Round trip, ns.
+    pub two_hop: LatencySummary,
+    /// The parent's RT outcome.
+    pub rt: String,
+    /// The peer applied every requested RT setting.
+    pub peer_rt_applied: bool,
+}
+
+impl From<&BaselineResult> for BaselineReport {
+    fn from(r: &BaselineResult) -> Self {
+        Self {
+            transport: r.transport,
+            wait: r.wait,
+            rate_hz: r.rate_hz,
+            message_bytes: r.message_bytes,
+            one_hop: r.one_hop.summary(),
+            two_hop: r.two_hop.summary(),
+            rt: r.parent_rt.clone(),
+            peer_rt_applied: r.peer_rt_applied,
+        }
+    }
+}
+
+/// A ratio of two p50 figures.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Ratio {
+    /// Human label, e.g. `"sensor→motor p50 / raw iceoryx2 two-hop p50"`.
+    pub label: String,
+    /// Histogram of the numerator, e.g. `"e2e.sensor_to_motor"` or `"baseline.uds.poll.two_hop"`.
+    pub numerator: String,
+    /// Histogram of the denominator.
+    pub denominator: String,
+    /// Statistic compared: `"p50"`.
+    pub statistic: String,
+    /// numerator / denominator; `null` if either is missing or empty.
+    pub value: Option<f64>,
+}
+
+/// A goal of issue 5, reported, never enforced.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Goal {
+    /// Stable name, e.g. `"poll.poll_p99_us"`.
+    pub name: String,
+    /// What is compared.
+    pub description: String,
+    /// Measured value (ratio, or µs); `null` when not measurable.
+    pub value: Option<f64>,
+    /// The target.
+    pub target: f64,
+    /// `"<="`, `">="` or `"<"`.
+    pub comparison: String,
+    /// Whether the goal is met; `null` when not measurable.
+    pub met: Option<bool>,
+}
+
+/// The whole `kestrel bench` report; see the module docs for the JSON.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BenchReport {
+    /// [`SCHEMA`].
+    pub schema: String,
+    /// The plan that was run.
+    pub config: BenchPlan,
+    /// Message size of the baselines (and `ImuSample`), bytes.
+    pub message_bytes: usize,
+    /// Kestrel runs.
+    pub runs: Vec<RunReport>,
+    /// Baselines by `"<transport>.<wait>"`.
+    pub baselines: BTreeMap<String, BaselineReport>,
+    /// Ratios by `"<run key>.<ratio name>"`.
+    pub ratios: BTreeMap<String, Ratio>,
+    /// Issue 5's goals.
+    pub goals: Vec<Goal>,
+}
+
+fn ratio_of(a: Option<u64>, b: Option<u64>) -> Option<f64> {
+    match (a, b) {
+        (Some(a), Some(b)) if b > 0 => Some(a as f64 / b as f64),
+        _ => None,
+    }
+}
+
+impl BenchReport {
+    /// Assemble a report and compute its ratios and goals.
+    pub fn new(config: BenchPlan, runs: Vec<RunReport>, baselines: &[BaselineResult]) -> Self {
+        let baselines: BTreeMap<String, BaselineReport> = baselines
+            .iter()
+            .map(|b| (b.key(), BaselineReport::from(b)))
+            .collect();
+        let mut r = Self {
+            schema: SCHEMA.to_string(),
+            config,
+            message_bytes: crate::baseline::MESSAGE_BYTES,
+            runs,
+            baselines,
+            ratios: BTreeMap::new(),
+            goals: Vec::new(),
+        };
+        r.compute();
+        r
+    }
+
+    fn compute(&mut self) {
+        let mut ratios = BTreeMap::new();
+        let mut goals = Vec::new();
+        for run in &self.runs {
+            let w = BaselineWait::for_strategy(run.wait_strategy);
+            let base = |t: Transport| self.baselines.get(&baseline_key(t, w));
+            let bname = |t: Transport, hop: &str| format!("baseline.{}.{hop}", baseline_key(t, w));
+            let s2m = run.hop(HopId::SensorToMotor).map(|s| s.p50_ns);
+            let i2a = run.hop(HopId::ImuToAttitude).map(|s| s.p50_ns);
+            let two = |t: Transport| base(t).filter(|b| b.two_hop.count > 0).map(|b| b.two_hop.p50_ns);
+            let one = |t: Transport| base(t).filter(|b| b.one_hop.count > 0).map(|b| b.one_hop.p50_ns);
+            let mut add = |name: &str, label: String, num: String, den: String, v: Option<f64>| {
+                ratios.insert(
+                    format!("{}.{name}", run.key),
+                    Ratio {
+                        label,
+                        numerator: num,
+                        denominator: den,
+                        statistic: "p50".into(),
+                        value: v,
+                    },
+                );
+                v
+            };
+            let wk = w.key();
+            let raw2 = add(
+                "sensor_to_motor_vs_iceoryx2_two_hop",
+                format!("sensor→motor p50 / raw iceoryx2 two-hop ({wk}) p50"),
+                HopId::SensorToMotor.name().into(),
+                bname(Transport::Iceoryx2, "two_hop"),
+                ratio_of(s2m, two(Transport::Iceoryx2)),
+            );
+            add(
+                "imu_to_attitude_vs_iceoryx2_one_hop",
+                format!("io→attitude p50 / raw iceoryx2 one-hop ({wk}) p50"),
+                HopId::ImuToAttitude.name().into(),
+                bname(Transport::Iceoryx2, "one_hop"),
+                ratio_of(i2a, one(Transport::Iceoryx2)),
+            );
+            let mut over = BTreeMap::new();
+            for t in [Transport::Uds, Transport::Udp] {
+                let k = t.key();
+                let v = add(
+                    &format!("{k}_two_hop_vs_sensor_to_motor"),
+                    format!("{} two-hop ({wk}) p50 / Kestrel sensor→motor p50", t.label()),
+                    bname(t, "two_hop"),
+                    HopId::SensorToMotor.name().into(),
+                    ratio_of(two(t), s2m),
+                );
+                over.insert(k, v);
+                add(
+                    &format!("{k}_one_hop_vs_imu_to_attitude"),
+                    format!("{} one-hop ({wk}) p50 / Kestrel io→attitude p50", t.label()),
+                    bname(t, "one_hop"),
+                    HopId::ImuToAttitude.name().into(),
+                    ratio_of(one(t), i2a),
+                );
+            }
+            let goal = |name: String, description: String, value: Option<f64>, target: f64, cmp: &str| {
+                let met = value.map(|v| match cmp {
+                    "<=" => v <= target,
+                    ">=" => v >= target,
+                    _ => v < target,
+                });
+                Goal {
+                    name,
+                    description,
+                    value,
+                    target,
+                    comparison: cmp.into(),
+                    met,
+                }
+            };
+            goals.push(goal(
+                format!("{}.sensor_to_motor_within_2x_raw", run.key),
+                "sensor→motor p50 / raw iceoryx2 two-hop p50".into(),
+                raw2,
+                2.0,
+                "<=",
+            ));
+            if matches!(run.wait_strategy, WaitStrategy::Poll) {
+                goals.push(goal(
+                    format!("{}.poll_p99_us", run.key),
+                    "io→attitude p99 with polling, µs".into(),
+                    run.hop(HopId::ImuToAttitude).map(|s| s.p99_ns as f64 / 1e3),
+                    10.0,
+                    "<",
+                ));
+            }
+            for (k, v) in over {
+                goals.push(goal(
+                    format!("{}.{k}_over_kestrel", run.key),
+                    format!("{} two-hop p50 / Kestrel sensor→motor p50", k.to_uppercase()),
+                    v,
+                    10.0,
+                    ">=",
+                ));
+            }
+        }
+        self.ratios = ratios;
+        self.goals = goals;
+    }
+
+    /// The report as pretty JSON (see the module docs).
+    pub fn to_json(&self) -> Result<String, serde_json::Error> {
+        serde_json::to_string_pretty(self)
+    }
+
+    /// Write [`to_json`](Self::to_json) to `path` (the `--json FILE` option).
+    pub fn write_json(&self, path: &Path) -> std::io::Result<()> {
+        let text = self.to_json().map_err(std::io::Error::other)?;
+        std::fs::write(path, text + "\n")
+    }
+
+    /// The terminal report: one table per run and one for the baselines
+    /// (µs, 2 decimals), then the ratio and goal lines.
+    pub fn to_terminal(&self) -> String {
+        let mut out = String::new();
+        for run in &self.runs {
+            let rt = if run.rt.requested {
+                if run.rt.applied { "RT on" } else { "RT requested, partly refused" }
+            } else {
+                "RT off"
+            };
+            let _ = writeln!(out, "== Kestrel, wait strategy {} ({rt}) ==", wait_key(run.wait_strategy));
+            let rows: Vec<(&str, &LatencySummary)> =
+                run.histograms.iter().map(|(k, v)| (k.as_str(), v)).collect();
+            out.push_str(&format_table(&rows));
+            for (p, c) in &run.loops {
+                let _ = writeln!(
+                    out,
+                    "  loop {p}: {} iterations at {} Hz, {} overruns, {} missed periods",
+                    c.iterations, c.rate_hz, c.overruns, c.missed_periods
+                );
+            }
+            out.push('\n');
+        }
+        if !self.baselines.is_empty() {
+            let _ = writeln!(out, "== Baselines ({} B messages) ==", self.message_bytes);
+            let names: Vec<(String, &LatencySummary)> = self
+                .baselines
+                .iter()
+                .flat_map(|(k, b)| {
+                    [
+                        (format!("baseline.{k}.one_hop"), &b.one_hop),
+                        (format!("baseline.{k}.two_hop"), &b.two_hop),
+                    ]
+                })
+                .collect();
+            let rows: Vec<(&str, &LatencySummary)> =
+                names.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+            out.push_str(&format_table(&rows));
+            out.push('\n');
+        }
+        if !self.ratios.is_empty() {
+            let _ = writeln!(out, "== Ratios ==");
+            for (k, r) in &self.ratios {
+                let v = r.value.map_or_else(|| "n/a".to_string(), |v| format!("{v:.1}x"));
+                let run = k.split('.').next().unwrap_or("");
+                let _ = writeln!(out, "  [{run}] {} = {v}", r.label);
+            }
+        }
+        if !self.goals.is_empty() {
+            let _ = writeln!(out, "== Goals (reported, not enforced) ==");
+            for g in &self.goals {
+                let v = g.value.map_or_else(|| "n/a".to_string(), |v| format!("{v:.2}"));
+                let met = match g.met {
+                    Some(true) => "met",
+                    Some(false) => "NOT met",
+                    None => "not measured",
+                };
+                let _ = writeln!(
+                    out,
+                    "  {}: {} = {v} (goal {} {}): {met}",
+                    g.name, g.description, g.comparison, g.target
+                );
+            }
+        }
+        out
+    }
+}
+
+fn us(ns: u64) -> String {
+    format!("{:.2}", ns as f64 / 1e3)
+}
+
+/// A table with one row per `(name, summary)`: name, p50, p90, p99, p99.9,
+/// max (µs, 2 decimals), count, lost.
+pub fn format_table(rows: &[(&str, &LatencySummary)]) -> String {
+    let w = rows.iter().map(|(n, _)| n.chars().count()).max().unwrap_or(4).max(4);
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "  {:<w$} {:>10} {:>10} {:>10} {:>10} {:>10} {:>9} {:>7}",
+        "name", "p50 µs", "p90 µs", "p99 µs", "p99.9 µs", "max µs", "count", "lost"
+    );
+    for (name, s) in rows {
+        let _ = writeln!(
+            out,
+            "  {:<w$} {:>10} {:>10} {:>10} {:>10} {:>10} {:>9} {:>7}",
+            name,
+            us(s.p50_ns),
+            us(s.p90_ns),
+            us(s.p99_ns),
+            us(s.p999_ns),
+            us(s.max_ns),
+            s.count,
+            s.lost
+        );
+    }
+    out
+}

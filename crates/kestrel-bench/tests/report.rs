@@ -1,0 +1,228 @@
+//! Report: JSON has every documented key, the terminal table and ratio lines
+//! are there, plots are written as valid SVG and PNG.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::collections::BTreeMap;
+
+use approx::assert_relative_eq;
+use kestrel_bench::{
+    BaselineConfig, BaselineWait, BenchPlan, BenchReport, HistogramSet, HopId, HopRecorder,
+    LatencyHistogram, LoopCounters, PeerCommand, RtInfo, RunReport, RunSpec, SCHEMA, Transport,
+    plot_percentiles, run_baseline,
+};
+use kestrel_bus::WaitStrategy;
+use kestrel_rt::RtSettings;
+
+/// A fake poll run: sensor→motor 20 µs, io→attitude 5 µs (p50).
+fn fake_run() -> RunReport {
+    let mut io = HopRecorder::new("io", &[HopId::ActuatorToIo, HopId::SensorToMotor]).unwrap();
+    let mut att = HopRecorder::new("attitude", &[HopId::ImuToAttitude]).unwrap();
+    for i in 0..1000u64 {
+        io.record_hop(HopId::SensorToMotor, 0, 20_000 + i % 3);
+        io.record_hop(HopId::ActuatorToIo, 0, 4_000);
+        att.record_hop(HopId::ImuToAttitude, 0, 5_000);
+    }
+    let mut set = io.to_set();
+    set.merge(&att.to_set()).unwrap();
+    let mut loops = BTreeMap::new();
+    loops.insert(
+        "io".to_string(),
+        LoopCounters {
+            rate_hz: 1000.0,
+            period_ns: 1_000_000,
+            iterations: 1000,
+            ..LoopCounters::default()
+        },
+    );
+    RunReport::new(
+        RunSpec {
+            wait_strategy: WaitStrategy::Poll,
+            rt: false,
+        },
+        RtInfo::default(),
+        &set,
+        loops,
+    )
+}
+
+fn baselines() -> Vec<kestrel_bench::BaselineResult> {
+    [Transport::Iceoryx2, Transport::Uds, Transport::Udp]
+        .into_iter()
+        .map(|transport| {
+            run_baseline(
+                &BaselineConfig {
+                    transport,
+                    wait: BaselineWait::Poll,
+                    rate_hz: 2000.0,
+                    samples: 200,
+                    warmup: 10,
+                    parent_rt: RtSettings::default(),
+                    peer_rt: RtSettings::default(),
+                    peer: PeerCommand {
+                        program: env!("CARGO_BIN_EXE_kestrel-bench-peer").into(),
+                        args: vec![],
+                    },
+                },
+                &mut |_, _| {},
+            )
+            .unwrap()
+        })
+        .collect()
+}
+
+#[test]
+fn json_has_every_documented_key_and_ratios_are_right() {
+    let b = baselines();
+    let report = BenchReport::new(BenchPlan::default(), vec![fake_run()], &b);
+    let v: serde_json::Value = serde_json::from_str(&report.to_json().unwrap()).unwrap();
+    assert_eq!(v["schema"], SCHEMA);
+    for k in ["config", "message_bytes", "runs", "baselines", "ratios", "goals"] {
+        assert!(!v[k].is_null(), "missing {k}");
+    }
+    for k in [
+        "duration_s",
+        "warmup_s",
+        "imu_rate_hz",
+        "camera_rate_hz",
+        "wait_strategies",
+        "rt",
+        "cpus",
+        "priority",
+        "baselines",
+    ] {
+        assert!(!v["config"][k].is_null(), "config.{k}");
+    }
+    let run = &v["runs"][0];
+    assert_eq!(run["key"], "poll");
+    assert_eq!(run["wait_strategy"], "poll");
+    for k in ["requested", "applied", "detail"] {
+        assert!(!run["rt"][k].is_null(), "rt.{k}");
+    }
+    let summary_keys = [
+        "p50_ns", "p90_ns", "p99_ns", "p999_ns", "max_ns", "min_ns", "mean_ns", "count", "lost",
+    ];
+    for h in ["hop.imu_to_attitude", "hop.actuator_to_io", "e2e.sensor_to_motor"] {
+        for k in summary_keys {
+            assert!(run["histograms"][h][k].is_number(), "{h}.{k}");
+        }
+    }
+    assert_eq!(run["loops"]["io"]["iterations"], 1000);
+    for key in ["iceoryx2.poll", "uds.poll", "udp.poll"] {
+        let b = &v["baselines"][key];
+        for k in ["transport", "wait", "rate_hz", "message_bytes", "rt", "peer_rt_applied"] {
+            assert!(!b[k].is_null(), "{key}.{k}");
+        }
+        for hop in ["one_hop", "two_hop"] {
+            for k in summary_keys {
+                assert!(b[hop][k].is_number(), "{key}.{hop}.{k}");
+            }
+        }
+    }
+    // Ratios are computed from the p50s they name.
+    let uds2 = v["baselines"]["uds.poll"]["two_hop"]["p50_ns"].as_f64().unwrap();
+    let s2m = run["histograms"]["e2e.sensor_to_motor"]["p50_ns"].as_f64().unwrap();
+    let r = &v["ratios"]["poll.uds_two_hop_vs_sensor_to_motor"];
+    assert_relative_eq!(r["value"].as_f64().unwrap(), uds2 / s2m, max_relative = 1e-12);
+    assert_eq!(r["numerator"], "baseline.uds.poll.two_hop");
+    let raw2 = v["baselines"]["iceoryx2.poll"]["two_hop"]["p50_ns"].as_f64().unwrap();
+    let r = &v["ratios"]["poll.sensor_to_motor_vs_iceoryx2_two_hop"];
+    assert_relative_eq!(r["value"].as_f64().unwrap(), s2m / raw2, max_relative = 1e-12);
+    for name in [
+        "poll.imu_to_attitude_vs_iceoryx2_one_hop",
+        "poll.udp_two_hop_vs_sensor_to_motor",
+        "poll.uds_one_hop_vs_imu_to_attitude",
+        "poll.udp_one_hop_vs_imu_to_attitude",
+    ] {
+        assert!(v["ratios"][name]["value"].is_number(), "{name}");
+    }
+    // Goals: value and met are consistent with the target.
+    let goals = v["goals"].as_array().unwrap();
+    let poll = goals.iter().find(|g| g["name"] == "poll.poll_p99_us").unwrap();
+    assert_relative_eq!(poll["value"].as_f64().unwrap(), 5.0, max_relative = 1e-2);
+    assert_eq!(poll["met"], true);
+    for g in goals {
+        for k in ["name", "description", "value", "target", "comparison", "met"] {
+            assert!(g.get(k).is_some(), "goal {k}");
+        }
+    }
+    // The JSON parses back into the same report.
+    let back: BenchReport = serde_json::from_str(&report.to_json().unwrap()).unwrap();
+    assert_eq!(back, report);
+
+    let text = report.to_terminal();
+    for needle in [
+        "e2e.sensor_to_motor",
+        "baseline.uds.poll.two_hop",
+        "p99.9 µs",
+        "lost",
+        "sensor→motor p50 / raw iceoryx2 two-hop (poll) p50 = ",
+        "UDS two-hop (poll) p50 / Kestrel sensor→motor p50 = ",
+        "20.0", // sensor→motor p50 in µs, 2 decimals (3-digit histogram: 20.02)
+    ] {
+        assert!(text.contains(needle), "missing {needle:?} in\n{text}");
+    }
+}
+
+#[test]
+fn missing_baselines_give_null_ratios() {
+    let report = BenchReport::new(BenchPlan::default(), vec![fake_run()], &[]);
+    let r = &report.ratios["poll.uds_two_hop_vs_sensor_to_motor"];
+    assert!(r.value.is_none());
+    assert!(report.goals.iter().any(|g| g.met.is_none()));
+    assert!(report.to_terminal().contains("n/a"));
+}
+
+#[test]
+fn plots_are_written_as_svg_and_png() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut a = LatencyHistogram::new("a").unwrap();
+    let mut b = LatencyHistogram::new("b").unwrap();
+    for i in 1..=10_000u64 {
+        a.record(1_000 + i);
+        b.record(30_000 + 7 * i);
+    }
+    let empty = LatencyHistogram::new("c").unwrap();
+    let (svg, png) = plot_percentiles(
+        &[("Kestrel", &a), ("UDS", &b), ("empty", &empty)],
+        "latency",
+        &dir.path().join("sub/latency"),
+    )
+    .unwrap();
+    let text = std::fs::read_to_string(&svg).unwrap();
+    assert!(text.contains("<svg") && text.contains("Kestrel") && text.contains("UDS"));
+    assert!(text.contains("99.9"), "nines axis labels");
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&png).unwrap()));
+    let info = decoder.read_info().unwrap();
+    assert_eq!(
+        (info.info().width, info.info().height),
+        kestrel_bench::plot::PLOT_SIZE_PX
+    );
+    assert!(plot_percentiles(&[("empty", &empty)], "x", &dir.path().join("e")).is_err());
+    // Empty sets give no curve.
+    assert!(HistogramSet::new().is_empty());
+}
+
+#[test]
+fn plan_validates_and_expands_runs() {
+    let mut p = BenchPlan::default();
+    p.validate().unwrap();
+    assert_eq!(p.runs().len(), 3);
+    p.rt = kestrel_bench::RtChoice::Both;
+    let keys: Vec<String> = p.runs().iter().map(RunSpec::key).collect();
+    assert_eq!(keys, ["event", "event.rt", "poll", "poll.rt", "sleep_spin", "sleep_spin.rt"]);
+    assert_eq!(p.samples(), 10_000);
+    p.cpus = vec![0, 1];
+    assert_eq!(p.rt_settings(true, 1).cpu, Some(1));
+    assert_eq!(p.rt_settings(true, 2).cpu, None);
+    assert_eq!(p.rt_settings(false, 0), RtSettings::default());
+    for (field, bad) in [
+        ("duration_s", BenchPlan { duration_s: 0.0, ..BenchPlan::default() }),
+        ("priority", BenchPlan { priority: 0, ..BenchPlan::default() }),
+        ("wait_strategies", BenchPlan { wait_strategies: vec![], ..BenchPlan::default() }),
+        ("camera_rate_hz", BenchPlan { camera_rate_hz: 5000.0, ..BenchPlan::default() }),
+    ] {
+        let e = bad.validate().unwrap_err();
+        assert_eq!(e.field, field);
+        assert!(e.to_string().contains(field));
+    }
+}

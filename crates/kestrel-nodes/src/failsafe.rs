@@ -1,0 +1,530 @@
+//! Failsafe logic shared by the nodes and their processes: the event type the
+//! processes log, a fixed-size event queue, the safe output, the attitude
+//! node's landing failsafe parameters, io's [`CommandWatchdog`] and guidance's
+//! [`VisionMonitor`].
+//!
+//! | trigger | node | timeout | action | recovery |
+//! |---|---|---|---|---|
+//! | setpoint stale (stamp older than timeout at the IMU's publish time) or a LAND setpoint | attitude | `setpoint_timeout_ms` | **landing**: Rd = Rz(ψ last), Ωd = 0, T = ratio·m g until the descent rate is reached (from rest), then m g | a fresh NORMAL setpoint |
+//! | ground contact while landing | attitude | — | **disarm** (`disarm_on_ground`) | [`crate::AttitudeNode::rearm`] only |
+//! | IMU stale (no sample, or sample older than the timeout) | attitude | `imu_timeout_ms` | safe output | a fresh IMU sample |
+//! | command stale | io | `command_timeout_ms` | safe output (sim: the vehicle falls) | a new command |
+//! | no accepted pose | guidance | `vision_timeout_ms` | **hold**: the last setpoint re-stamped (mode FAILSAFE, Ωd = 0) | a valid pose (the law restarts, q = ξ) |
+//! | hold expired | guidance | `vision_hold_ms` | **LAND** setpoints ([`SETPOINT_MODE_LAND`]): attitude lands | a valid pose |
+//!
+//! Nothing here allocates; times are integer ns in the node's own time base.
+
+use kestrel_bus::msg::{ActuatorCommand, Header, mode, process_id};
+use kestrel_config::{SafeOutput, StackConfig};
+use std::fmt;
+
+/// `AttitudeSetpoint::mode` of a guidance LAND request: attitude's landing
+/// failsafe takes over. The bus has no dedicated LAND mode yet, so guidance
+/// uses [`mode::STOPPING`] ("the flight is ending"); hold setpoints use
+/// [`mode::FAILSAFE`] and are tracked like normal ones.
+pub const SETPOINT_MODE_LAND: u32 = mode::STOPPING;
+
+/// A failsafe or validation event a node reports; the process logs it (its
+/// `Display` is the log line) and copies it into `ProcessStatus::last_error`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FailsafeEvent {
+    /// Attitude: the newest setpoint is `age_ns` old → landing.
+    SetpointStale {
+        /// Age of the newest setpoint, ns.
+        age_ns: u64,
+    },
+    /// Attitude: guidance sent a LAND setpoint → landing.
+    LandRequested,
+    /// Attitude: fresh NORMAL setpoints returned while landing → normal control.
+    SetpointsResumed,
+    /// Attitude: ground contact while landing → disarmed.
+    LandedDisarmed,
+    /// Attitude: re-armed by the operator.
+    Rearmed,
+    /// Attitude: a setpoint with non-finite fields was rejected.
+    SetpointRejected,
+    /// Attitude: no fresh IMU sample for `age_ns` → safe output.
+    ImuStale {
+        /// Time since the newest IMU sample's stamp, ns.
+        age_ns: u64,
+    },
+    /// Attitude: an IMU sample with non-finite fields was rejected.
+    ImuRejected,
+    /// Attitude: fresh IMU samples returned.
+    ImuRestored,
+    /// io: the newest command is `age_ns` old → safe output.
+    CommandStale {
+        /// Time since the newest command arrived, ns.
+        age_ns: u64,
+    },
+    /// io: commands returned.
+    CommandRestored,
+    /// Guidance: no accepted pose for `age_ns` → holding the last thrust direction.
+    VisionLost {
+        /// Time since the last accepted pose, ns.
+        age_ns: u64,
+    },
+    /// Guidance: the hold time expired → LAND setpoints.
+    VisionHoldExpired,
+    /// Guidance: valid poses returned; the position law restarts.
+    VisionRestored,
+}
+
+impl FailsafeEvent {
+    /// The process (one of [`process_id`]) that reports this event.
+    pub fn process(&self) -> u32 {
+        use FailsafeEvent::*;
+        match self {
+            SetpointStale { .. }
+            | LandRequested
+            | SetpointsResumed
+            | LandedDisarmed
+            | Rearmed
+            | SetpointRejected
+            | ImuStale { .. }
+            | ImuRejected
+            | ImuRestored => process_id::ATTITUDE,
+            CommandStale { .. } | CommandRestored => process_id::IO,
+            VisionLost { .. } | VisionHoldExpired | VisionRestored => process_id::GUIDANCE,
+        }
+    }
+
+    /// `true` for events that activate a failsafe (counted in
+    /// `ProcessStatus::failsafe_events`), `false` for recoveries and rejections.
+    pub fn is_activation(&self) -> bool {
+        use FailsafeEvent::*;
+        matches!(
+            self,
+            SetpointStale { .. }
+                | LandRequested
+                | LandedDisarmed
+                | ImuStale { .. }
+                | CommandStale { .. }
+                | VisionLost { .. }
+                | VisionHoldExpired
+        )
+    }
+}
+
+impl fmt::Display for FailsafeEvent {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        use FailsafeEvent::*;
+        let ms = |ns: &u64| *ns as f64 * 1e-6;
+        match self {
+            SetpointStale { age_ns } => write!(
+                f,
+                "failsafe LAND: guidance setpoint stale ({:.1} ms)",
+                ms(age_ns)
+            ),
+            LandRequested => f.write_str("failsafe LAND: requested by guidance"),
+            SetpointsResumed => f.write_str("fresh setpoints: normal control resumed"),
+            LandedDisarmed => f.write_str("failsafe: ground contact while landing, disarmed"),
+            Rearmed => f.write_str("re-armed"),
+            SetpointRejected => f.write_str("setpoint rejected: non-finite thrust/attitude"),
+            ImuStale { age_ns } => {
+                write!(f, "failsafe SAFE OUTPUT: IMU stale ({:.1} ms)", ms(age_ns))
+            }
+            ImuRejected => f.write_str("IMU sample rejected: non-finite"),
+            ImuRestored => f.write_str("IMU restored"),
+            CommandStale { age_ns } => write!(
+                f,
+                "failsafe SAFE OUTPUT: actuator command stale ({:.1} ms)",
+                ms(age_ns)
+            ),
+            CommandRestored => f.write_str("actuator commands restored"),
+            VisionLost { age_ns } => write!(
+                f,
+                "failsafe HOLD: vision lost ({:.1} ms without a valid pose)",
+                ms(age_ns)
+            ),
+            VisionHoldExpired => f.write_str("failsafe LAND: vision hold expired"),
+            VisionRestored => f.write_str("vision restored: position law restarted"),
+        }
+    }
+}
+
+/// An event with the node time it happened at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TimedEvent {
+    /// Node time, ns.
+    pub t_ns: u64,
+    /// What happened.
+    pub event: FailsafeEvent,
+}
+
+const QUEUE_LEN: usize = 16;
+
+/// Fixed-size FIFO of [`TimedEvent`]s (no allocation); when full the oldest
+/// is dropped and counted.
+#[derive(Debug, Clone)]
+pub struct EventQueue {
+    buf: [Option<TimedEvent>; QUEUE_LEN],
+    head: usize,
+    len: usize,
+    dropped: u64,
+    activations: u64,
+}
+
+impl Default for EventQueue {
+    fn default() -> Self {
+        Self {
+            buf: [None; QUEUE_LEN],
+            head: 0,
+            len: 0,
+            dropped: 0,
+            activations: 0,
+        }
+    }
+}
+
+impl EventQueue {
+    /// Append an event (counts activations).
+    pub fn push(&mut self, t_ns: u64, event: FailsafeEvent) {
+        self.activations += u64::from(event.is_activation());
+        if self.len == QUEUE_LEN {
+            self.head = (self.head + 1) % QUEUE_LEN;
+            self.len -= 1;
+            self.dropped += 1;
+        }
+        self.buf[(self.head + self.len) % QUEUE_LEN] = Some(TimedEvent { t_ns, event });
+        self.len += 1;
+    }
+
+    /// The oldest queued event.
+    pub fn pop(&mut self) -> Option<TimedEvent> {
+        if self.len == 0 {
+            return None;
+        }
+        let e = self.buf[self.head].take();
+        self.head = (self.head + 1) % QUEUE_LEN;
+        self.len -= 1;
+        e
+    }
+
+    /// Failsafe activations since start (for `ProcessStatus::failsafe_events`).
+    pub fn activations(&self) -> u64 {
+        self.activations
+    }
+
+    /// Events dropped because nobody popped them.
+    pub fn dropped(&self) -> u64 {
+        self.dropped
+    }
+}
+
+/// The safe output of io and of attitude on a stale IMU.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SafeOutputParams {
+    /// Off or idle.
+    pub kind: SafeOutput,
+    /// Total thrust when idle, N (split equally over the four rotors).
+    pub idle_thrust_n: f64,
+}
+
+impl Default for SafeOutputParams {
+    /// Motors off.
+    fn default() -> Self {
+        Self {
+            kind: SafeOutput::Off,
+            idle_thrust_n: 0.0,
+        }
+    }
+}
+
+impl SafeOutputParams {
+    /// From `[failsafe]` of a config.
+    pub fn from_config(cfg: &StackConfig) -> Self {
+        Self {
+            kind: cfg.failsafe.safe_output,
+            idle_thrust_n: cfg.failsafe.idle_thrust_n,
+        }
+    }
+
+    /// The safe [`ActuatorCommand`] with `header`: off → disarmed, mode
+    /// DISARMED; idle → armed, `idle_thrust_n` (ideal) and a quarter of it
+    /// per rotor, zero torque, mode FAILSAFE.
+    pub fn command(&self, header: Header) -> ActuatorCommand {
+        match self.kind {
+            SafeOutput::Off => ActuatorCommand {
+                header,
+                armed: 0,
+                mode: mode::DISARMED,
+                ..ActuatorCommand::default()
+            },
+            SafeOutput::Idle => ActuatorCommand {
+                header,
+                thrust_n: self.idle_thrust_n,
+                rotor_thrust_n: [self.idle_thrust_n / 4.0; 4],
+                armed: 1,
+                mode: mode::FAILSAFE,
+                ..ActuatorCommand::default()
+            },
+        }
+    }
+}
+
+/// Parameters of the attitude node's failsafes; `None` timeouts disable them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AttitudeFailsafeParams {
+    /// Setpoint timeout, ns (`None`: never land on stale setpoints).
+    pub setpoint_timeout_ns: Option<u64>,
+    /// IMU timeout, ns (`None`: no IMU watchdog).
+    pub imu_timeout_ns: Option<u64>,
+    /// Hover thrust m g, N.
+    pub hover_thrust_n: f64,
+    /// Gravity, m/s².
+    pub gravity_mps2: f64,
+    /// Landing descent rate, m/s (along +e3).
+    pub descent_rate_mps: f64,
+    /// T / (m g) while accelerating downwards, in [0.5, 1).
+    pub descent_thrust_ratio: f64,
+    /// Disarm on ground contact while landing.
+    pub disarm_on_ground: bool,
+    /// Output on a stale IMU.
+    pub safe_output: SafeOutputParams,
+}
+
+impl AttitudeFailsafeParams {
+    /// Failsafes off (the behaviour of [`crate::AttitudeNode::new`]); the
+    /// landing values are the defaults for the paper's vehicle and unused.
+    pub fn disabled() -> Self {
+        let f = kestrel_config::FailsafeSection::default();
+        Self {
+            setpoint_timeout_ns: None,
+            imu_timeout_ns: None,
+            hover_thrust_n: 2.5 * 9.81,
+            gravity_mps2: 9.81,
+            descent_rate_mps: f.descent_rate_mps,
+            descent_thrust_ratio: f.descent_thrust_ratio,
+            disarm_on_ground: f.disarm_on_ground,
+            safe_output: SafeOutputParams::default(),
+        }
+    }
+
+    /// From `[failsafe]` and `[vehicle]` of a (validated) config.
+    pub fn from_config(cfg: &StackConfig) -> Self {
+        let f = &cfg.failsafe;
+        Self {
+            setpoint_timeout_ns: Some(cfg.setpoint_timeout_ns()),
+            imu_timeout_ns: Some(cfg.imu_timeout_ns()),
+            hover_thrust_n: cfg.vehicle.mass_kg * cfg.vehicle.gravity_mps2,
+            gravity_mps2: cfg.vehicle.gravity_mps2,
+            descent_rate_mps: f.descent_rate_mps,
+            descent_thrust_ratio: f.descent_thrust_ratio,
+            disarm_on_ground: f.disarm_on_ground,
+            safe_output: SafeOutputParams::from_config(cfg),
+        }
+    }
+
+    /// Landing thrust `elapsed_ns` after the landing failsafe started, N:
+    /// `ratio · m g` for the time `v / ((1 − ratio) g)` it takes to reach the
+    /// descent rate v from vertical rest, then `m g` (constant descent rate,
+    /// neglecting drag). Open loop: attitude measures no velocity, so a
+    /// vertical velocity at the onset is kept (documented limitation).
+    pub fn landing_thrust_n(&self, elapsed_ns: u64) -> f64 {
+        let accel = (1.0 - self.descent_thrust_ratio) * self.gravity_mps2;
+        let t_acc_s = self.descent_rate_mps / accel;
+        if (elapsed_ns as f64) * 1e-9 < t_acc_s {
+            self.descent_thrust_ratio * self.hover_thrust_n
+        } else {
+            self.hover_thrust_n
+        }
+    }
+}
+
+/// Operating mode of the attitude node.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum AttitudeMode {
+    /// No setpoint yet: disarmed.
+    #[default]
+    Starting,
+    /// Tracking guidance setpoints.
+    Normal,
+    /// Landing failsafe (since the node time `since_ns`).
+    Landing {
+        /// Node time the landing started, ns.
+        since_ns: u64,
+    },
+    /// IMU stale: safe output.
+    ImuLost,
+    /// Disarmed after landing; needs [`crate::AttitudeNode::rearm`].
+    Disarmed,
+}
+
+impl AttitudeMode {
+    /// The bus [`mode`] value (for `ProcessStatus::mode`).
+    pub fn bus_mode(&self) -> u32 {
+        match self {
+            AttitudeMode::Starting => mode::STARTING,
+            AttitudeMode::Normal => mode::NORMAL,
+            AttitudeMode::Landing { .. } | AttitudeMode::ImuLost => mode::FAILSAFE,
+            AttitudeMode::Disarmed => mode::DISARMED,
+        }
+    }
+}
+
+/// io's watchdog on the actuator command: after `timeout_ns` without a new
+/// command (in io's time base) it supplies the safe output, every poll, until
+/// a command arrives. Inactive before the first command (io is disarmed then).
+#[derive(Debug, Clone)]
+pub struct CommandWatchdog {
+    timeout_ns: u64,
+    safe: SafeOutputParams,
+    last_ns: Option<u64>,
+    stale: bool,
+    events: EventQueue,
+}
+
+impl CommandWatchdog {
+    /// A watchdog with `timeout_ns` and the `safe` output.
+    pub fn new(timeout_ns: u64, safe: SafeOutputParams) -> Self {
+        Self {
+            timeout_ns,
+            safe,
+            last_ns: None,
+            stale: false,
+            events: EventQueue::default(),
+        }
+    }
+
+    /// From `failsafe.command_timeout_ms` and the safe output of a config.
+    pub fn from_config(cfg: &StackConfig) -> Self {
+        Self::new(cfg.command_timeout_ns(), SafeOutputParams::from_config(cfg))
+    }
+
+    /// A command arrived at io time `now_ns`.
+    pub fn on_command(&mut self, now_ns: u64) {
+        if self.stale {
+            self.stale = false;
+            self.events.push(now_ns, FailsafeEvent::CommandRestored);
+        }
+        self.last_ns = Some(now_ns);
+    }
+
+    /// At io time `now_ns`: the safe command to apply if the newest command is
+    /// stale (every call while stale), else `None`.
+    pub fn poll(&mut self, now_ns: u64) -> Option<ActuatorCommand> {
+        let last = self.last_ns?;
+        let age = now_ns.saturating_sub(last);
+        if age <= self.timeout_ns {
+            return None;
+        }
+        if !self.stale {
+            self.stale = true;
+            self.events
+                .push(now_ns, FailsafeEvent::CommandStale { age_ns: age });
+        }
+        Some(self.safe.command(Header {
+            stamp_ns: now_ns,
+            ..Header::default()
+        }))
+    }
+
+    /// `true` while the safe output is applied.
+    pub fn is_stale(&self) -> bool {
+        self.stale
+    }
+
+    /// The next queued event.
+    pub fn pop_event(&mut self) -> Option<TimedEvent> {
+        self.events.pop()
+    }
+
+    /// Failsafe activations since start.
+    pub fn failsafe_events(&self) -> u64 {
+        self.events.activations()
+    }
+
+    /// Bus mode for `ProcessStatus::mode`.
+    pub fn bus_mode(&self) -> u32 {
+        if self.stale {
+            mode::FAILSAFE
+        } else {
+            mode::NORMAL
+        }
+    }
+}
+
+/// Guidance's vision state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum VisionState {
+    /// No pose accepted yet.
+    #[default]
+    Starting,
+    /// Poses arriving.
+    Tracking,
+    /// Vision lost since `since_ns`: holding the last thrust direction.
+    Hold {
+        /// Node time the loss was detected, ns.
+        since_ns: u64,
+    },
+    /// Hold expired: LAND setpoints.
+    Land,
+}
+
+/// Guidance's vision-loss detector: timeouts on the node time of the last
+/// accepted pose.
+#[derive(Debug, Clone)]
+pub struct VisionMonitor {
+    timeout_ns: u64,
+    hold_ns: u64,
+    last_accept_ns: Option<u64>,
+    state: VisionState,
+}
+
+impl VisionMonitor {
+    /// A monitor with the vision timeout and hold time, ns.
+    pub fn new(timeout_ns: u64, hold_ns: u64) -> Self {
+        Self {
+            timeout_ns,
+            hold_ns,
+            last_accept_ns: None,
+            state: VisionState::Starting,
+        }
+    }
+
+    /// From `failsafe.vision_timeout_ms` / `vision_hold_ms`.
+    pub fn from_config(cfg: &StackConfig) -> Self {
+        Self::new(cfg.vision_timeout_ns(), cfg.vision_hold_ns())
+    }
+
+    /// Current state.
+    pub fn state(&self) -> VisionState {
+        self.state
+    }
+
+    /// `true` if a pose accepted at `now_ns` ends a loss (also when the loss
+    /// was never polled, e.g. the whole process was frozen).
+    pub fn is_reacquisition(&self, now_ns: u64) -> bool {
+        match self.state {
+            VisionState::Hold { .. } | VisionState::Land => true,
+            VisionState::Starting => false,
+            VisionState::Tracking => self
+                .last_accept_ns
+                .is_some_and(|t| now_ns.saturating_sub(t) > self.timeout_ns),
+        }
+    }
+
+    /// A pose was accepted at `now_ns`.
+    pub fn on_accept(&mut self, now_ns: u64) {
+        self.last_accept_ns = Some(now_ns);
+        self.state = VisionState::Tracking;
+    }
+
+    /// Advance the state at `now_ns`; returns the event of a transition.
+    pub fn poll(&mut self, now_ns: u64) -> Option<FailsafeEvent> {
+        let last = self.last_accept_ns?;
+        let age = now_ns.saturating_sub(last);
+        match self.state {
+            VisionState::Tracking if age > self.timeout_ns => {
+                self.state = VisionState::Hold { since_ns: now_ns };
+                Some(FailsafeEvent::VisionLost { age_ns: age })
+            }
+            VisionState::Hold { since_ns } if now_ns.saturating_sub(since_ns) >= self.hold_ns => {
+                self.state = VisionState::Land;
+                Some(FailsafeEvent::VisionHoldExpired)
+            }
+            _ => None,
+        }
+    }
+}

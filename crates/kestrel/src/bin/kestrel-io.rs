@@ -1,0 +1,7 @@
+//! `kestrel-io`: the io flight process as its own binary. Same as
+//! `kestrel process io ...` (the multi-call form the launcher uses); see
+//! [`kestrel::process`].
+
+fn main() -> std::process::ExitCode {
+    kestrel::process::main_for(kestrel::process::Role::Io)
+}

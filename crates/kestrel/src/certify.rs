@@ -1,0 +1,691 @@
+//! `kestrel certify --config FILE [--json OUT]`: the stability analysis of a configuration.
+//!
+//! 1. the paper's sufficient bound ε* (Section 6, (57)–(71)) for `Q = I` and for the scalar
+//!    `Q = k I` maximising ε*, with `T_min`, `T_max` of (76) and `c` of (56)/(81), and the
+//!    region-of-attraction conditions (52)–(53) for the configured initial state;
+//! 2. the loop linearised about hover (continuous time, ideal actuators as in the paper): its
+//!    eigenvalues and ε limit;
+//! 3. the loop as deployed: the same linearisation sampled on the plant tick with the configured
+//!    rates, latencies, task-graph order and actuator lag, lifted over the common period: its
+//!    spectral radius and margins (ε, guidance period, camera latency);
+//! 4. a verdict: [`Verdict`].
+//!
+//! [`gate`] is the check `kestrel sim` (and `kestrel fly`) run before flying.
+
+use anyhow::Context;
+use kestrel_config::{GuidanceTrigger, StackConfig};
+use kestrel_control::stability::bound::{
+    BoundInputs, BoundResult, InitialState, bound_for_q_scale, initial_lyapunov, optimise_q_scale,
+};
+use kestrel_control::stability::linear::{
+    EpsilonMargins, HOVER_STATE_NAMES, HOVER_STATES, HoverGains, epsilon_margins, hover_matrix,
+};
+use kestrel_control::stability::sampled::{
+    DeployedLoop, GuidanceSchedule, LoopTiming, analyse as analyse_sampled, is_stable,
+    largest_stable_integer,
+};
+use kestrel_control::stability::{eigenvalues, spectral_abscissa};
+use nalgebra::Vector3;
+use serde::Serialize;
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+/// Schema tag of the JSON report.
+pub const SCHEMA: &str = "kestrel-certify/1";
+/// Lowest ε searched for margins (dimensionless).
+pub const EPSILON_SEARCH_MIN: f64 = 1e-3;
+/// Highest ε searched in the continuous analysis (beyond the configurable range (0, 1]).
+pub const EPSILON_SEARCH_MAX_CONTINUOUS: f64 = 10.0;
+/// Absolute tolerance of the ε bisections.
+pub const EPSILON_TOL: f64 = 1e-4;
+/// Upper limit of the period/latency searches, s.
+pub const TIMING_SEARCH_MAX_S: f64 = 60.0;
+
+/// Arguments of `kestrel certify`.
+#[derive(Debug, clap::Args)]
+pub struct CertifyArgs {
+    /// Stack configuration file (TOML), e.g. config/paper.toml.
+    #[arg(long, value_name = "FILE")]
+    pub config: PathBuf,
+    /// Also write the report as JSON to this file ("-" for standard output instead of the text).
+    #[arg(long, value_name = "OUT")]
+    pub json: Option<PathBuf>,
+}
+
+/// The certify verdict.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    /// Stable at hover as deployed and ε < ε* (the paper's Proposition 1 applies).
+    Proven,
+    /// Stable at hover as deployed, but ε ≥ ε*: not covered by the proof.
+    StableBeyondProof,
+    /// The linearised loop as deployed (sampled, delayed) is unstable at hover.
+    UnstableAsDeployed,
+}
+
+impl Verdict {
+    /// The snake_case name used in the text and JSON output.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Self::Proven => "proven",
+            Self::StableBeyondProof => "stable_beyond_proof",
+            Self::UnstableAsDeployed => "unstable_as_deployed",
+        }
+    }
+
+    /// Decides the verdict from ε, ε* and the as-deployed stability.
+    pub fn decide(epsilon: f64, epsilon_star: f64, stable_as_deployed: bool) -> Self {
+        if !stable_as_deployed {
+            Self::UnstableAsDeployed
+        } else if epsilon < epsilon_star {
+            Self::Proven
+        } else {
+            Self::StableBeyondProof
+        }
+    }
+}
+
+impl std::fmt::Display for Verdict {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// The bound for one `Q = k I` (JSON `bound.q_identity`, `bound.q_optimal`).
+#[derive(Debug, Clone, Serialize)]
+pub struct BoundAtQ {
+    /// k of Q = k I.
+    pub q_scale: f64,
+    /// λmin(P) = K2 (73).
+    pub lambda_min_p: f64,
+    /// λmax(P).
+    pub lambda_max_p: f64,
+    /// c of (56) used in s1 (null if the proof's c is undefined).
+    pub c: Option<f64>,
+    /// η_max = 4 − V_max/l; (53) holds for some η in (0, 4) iff > 0.
+    pub eta_max: f64,
+    /// s1, s2, s3 (57)–(58).
+    pub s: [f64; 3],
+    /// a = λmin(Q) (60).
+    pub a: f64,
+    /// b1..b5 (60)–(61).
+    pub b: [f64; 5],
+    /// ε*1 (65).
+    pub epsilon_star_1: f64,
+    /// ε*2 (70).
+    pub epsilon_star_2: f64,
+    /// ε* = min(ε*1, ε*2) (71); 0 when the proof does not apply.
+    pub epsilon_star: f64,
+    /// V_max = K2 (g − εg/m)² / (2 (2 K1)²), the bound (52) on V(0).
+    pub v_max: f64,
+    /// V(0) = S(0) + L(0) (51) for the configured initial state.
+    pub v0: f64,
+    /// S(0) = ½ X(0)ᵀ P X(0) (24).
+    pub s0: f64,
+    /// L(0) (43).
+    pub l0: f64,
+    /// V(0) < V_max (52).
+    pub condition_52: bool,
+    /// l ≥ V_max / (4 − η) for some 0 < η < 4 (53).
+    pub condition_53: bool,
+}
+
+/// Part 1 of the report (JSON `bound`).
+#[derive(Debug, Clone, Serialize)]
+pub struct BoundSection {
+    /// εg, N.
+    pub thrust_margin_n: f64,
+    /// T_min = εg, N (76).
+    pub thrust_min_n: f64,
+    /// T_max = 2 m g − εg, N (76).
+    pub thrust_max_n: f64,
+    /// "stated_bound" (certify.max_attitude_error_deg) or "proof_81" (c = √η/2).
+    pub c_source: &'static str,
+    /// The stated attitude-error bound, degrees, if any.
+    pub max_attitude_error_deg: Option<f64>,
+    /// Q = I.
+    pub q_identity: Option<BoundAtQ>,
+    /// Q = k I maximising ε* (1-D search on ln k; P scales with k).
+    pub q_optimal: Option<BoundAtQ>,
+    /// ε* used for the verdict (of q_optimal).
+    pub epsilon_star: f64,
+    /// Configured ε < ε*.
+    pub epsilon_below_bound: bool,
+}
+
+/// Part 2 (JSON `hover`).
+#[derive(Debug, Clone, Serialize)]
+pub struct HoverSection {
+    /// State order of the linearisation.
+    pub states: Vec<&'static str>,
+    /// Eigenvalues [re, im], 1/s, sorted by decreasing real part.
+    pub eigenvalues: Vec<[f64; 2]>,
+    /// max Re λ, 1/s.
+    pub spectral_abscissa_per_s: f64,
+    /// Hurwitz at the configured ε.
+    pub stable: bool,
+    /// Largest ε (≤ 1) of the stable interval around the configured ε; null if stable up to 1.
+    pub epsilon_max: Option<f64>,
+    /// Stable for every ε in (0, 1] (searched down to 1e-3).
+    pub stable_for_all_epsilon_up_to_1: bool,
+    /// First loss of stability above the configured ε, searched up to 10 (outside the
+    /// configurable range); null if none.
+    pub epsilon_limit: Option<f64>,
+}
+
+/// Part 3 (JSON `deployed`).
+#[derive(Debug, Clone, Serialize)]
+pub struct DeployedSection {
+    /// Plant step h, s.
+    pub step_s: f64,
+    /// IMU (attitude loop) period, ticks.
+    pub imu_period_ticks: u64,
+    /// IMU latency, ticks.
+    pub imu_latency_ticks: u64,
+    /// Camera period, ticks.
+    pub camera_period_ticks: u64,
+    /// Camera latency, ticks.
+    pub camera_latency_ticks: u64,
+    /// "pose" or "fixed_rate".
+    pub guidance_trigger: &'static str,
+    /// Guidance period, ticks (the camera period with trigger pose).
+    pub guidance_period_ticks: u64,
+    /// Rotor lag time constant, s (null for ideal actuators).
+    pub actuator_lag_s: Option<f64>,
+    /// Common period N of the lifted system, ticks.
+    pub common_period_ticks: u64,
+    /// Dimension of the lifted state.
+    pub state_dim: usize,
+    /// ρ of the monodromy matrix over N ticks.
+    pub spectral_radius: f64,
+    /// ln ρ / (N h), 1/s.
+    pub decay_rate_per_s: f64,
+    /// ρ < 1.
+    pub stable: bool,
+    /// Largest stable ε (≤ 1) around the configured ε; null if stable up to 1.
+    pub epsilon_max: Option<f64>,
+    /// Smallest stable ε (≥ 1e-3) around the configured ε; null if stable down to 1e-3.
+    pub epsilon_min: Option<f64>,
+    /// Largest guidance period (camera period with trigger pose) that stays stable, ticks.
+    pub max_guidance_period_ticks: Option<u64>,
+    /// The same in s.
+    pub max_guidance_period_s: Option<f64>,
+    /// Largest camera latency that stays stable, ticks.
+    pub max_camera_latency_ticks: Option<u64>,
+    /// The same in s.
+    pub max_camera_latency_s: Option<f64>,
+}
+
+/// The whole report (JSON top level).
+#[derive(Debug, Clone, Serialize)]
+pub struct CertifyReport {
+    /// [`SCHEMA`].
+    pub schema: &'static str,
+    /// The verdict.
+    pub verdict: Verdict,
+    /// Configured ε.
+    pub epsilon: f64,
+    /// Part 1.
+    pub bound: BoundSection,
+    /// Part 2.
+    pub hover: HoverSection,
+    /// Part 3.
+    pub deployed: DeployedSection,
+}
+
+fn bound_inputs(cfg: &StackConfig) -> BoundInputs {
+    BoundInputs {
+        kx: cfg.position.kx,
+        k1: cfg.position.k1,
+        l: cfg.attitude.l,
+        l1: cfg.attitude.l1,
+        l2: cfg.attitude.l2,
+        mass_kg: cfg.vehicle.mass_kg,
+        gravity_mps2: cfg.vehicle.gravity_mps2,
+        thrust_margin_n: cfg.certify_thrust_margin_n(),
+        max_attitude_error_rad: cfg.certify.max_attitude_error_deg.map(f64::to_radians),
+    }
+}
+
+/// Linearisation gains of a configuration.
+pub fn hover_gains(cfg: &StackConfig) -> HoverGains {
+    HoverGains {
+        kx: cfg.position.kx,
+        k1: cfg.position.k1,
+        l: cfg.attitude.l,
+        l1: cfg.attitude.l1,
+        l2: cfg.attitude.l2,
+        epsilon: cfg.attitude.epsilon,
+        gravity_mps2: cfg.vehicle.gravity_mps2,
+    }
+}
+
+/// The deployed loop of a configuration (rates, latencies, trigger, rotor lag).
+pub fn deployed_loop(cfg: &StackConfig) -> DeployedLoop {
+    let guidance = match cfg.guidance.trigger {
+        GuidanceTrigger::Pose => GuidanceSchedule::OnPose,
+        GuidanceTrigger::FixedRate => GuidanceSchedule::FixedRate {
+            period_ticks: cfg.guidance_period_ticks(),
+        },
+    };
+    let actuator_lag_s = if cfg.uses_rotors() {
+        cfg.plant.motor_time_constant_s
+    } else {
+        None
+    };
+    DeployedLoop {
+        gains: hover_gains(cfg),
+        actuator_lag_s,
+        timing: LoopTiming {
+            step_s: cfg.step_ns() as f64 * 1e-9,
+            imu_period_ticks: cfg.imu_period_ticks(),
+            imu_latency_ticks: cfg.imu_latency_ticks(),
+            camera_period_ticks: cfg.camera_period_ticks(),
+            camera_latency_ticks: cfg.camera_latency_ticks(),
+            guidance,
+        },
+    }
+}
+
+fn initial_state(cfg: &StackConfig) -> InitialState {
+    let s = &cfg.scenario;
+    InitialState {
+        position_error_m: Vector3::from(s.initial_position_m) - cfg.setpoint_m(),
+        velocity_mps: Vector3::from(s.initial_velocity_mps),
+        euler_zyx_rad: Vector3::from(s.initial_euler_deg.map(f64::to_radians)),
+        angular_rate_rps: Vector3::from(s.initial_angular_rate_rps),
+        yaw_d_rad: cfg.yaw_d_rad(),
+    }
+}
+
+fn bound_at_q(cfg: &StackConfig, inputs: &BoundInputs, r: &BoundResult) -> BoundAtQ {
+    let (s0, l0) = initial_lyapunov(inputs, cfg.attitude.epsilon, &r.p, &initial_state(cfg));
+    let c = &r.coefficients;
+    BoundAtQ {
+        q_scale: r.q_scale,
+        lambda_min_p: r.lambda_min_p,
+        lambda_max_p: r.lambda_max_p,
+        c: r.c.is_finite().then_some(r.c),
+        eta_max: r.eta_max,
+        s: [c.s1, c.s2, c.s3],
+        a: c.a,
+        b: c.b,
+        epsilon_star_1: r.epsilon_star_1,
+        epsilon_star_2: r.epsilon_star_2,
+        epsilon_star: r.epsilon_star,
+        v_max: r.v_max,
+        v0: s0 + l0,
+        s0,
+        l0,
+        condition_52: s0 + l0 < r.v_max,
+        condition_53: r.eta_max > 0.0,
+    }
+}
+
+/// The ε* used for the verdict: the bound at the optimal `Q = k I` (0 if not computable).
+pub fn epsilon_star(cfg: &StackConfig) -> f64 {
+    optimise_q_scale(&bound_inputs(cfg)).map_or(0.0, |r| r.epsilon_star)
+}
+
+fn bound_section(cfg: &StackConfig) -> BoundSection {
+    let inputs = bound_inputs(cfg);
+    let q_identity = bound_for_q_scale(&inputs, 1.0).map(|r| bound_at_q(cfg, &inputs, &r));
+    let q_optimal = optimise_q_scale(&inputs).map(|r| bound_at_q(cfg, &inputs, &r));
+    let epsilon_star = q_optimal.as_ref().map_or(0.0, |b| b.epsilon_star);
+    let mg = inputs.mass_kg * inputs.gravity_mps2;
+    BoundSection {
+        thrust_margin_n: inputs.thrust_margin_n,
+        thrust_min_n: inputs.thrust_margin_n,
+        thrust_max_n: 2.0 * mg - inputs.thrust_margin_n,
+        c_source: if inputs.max_attitude_error_rad.is_some() {
+            "stated_bound"
+        } else {
+            "proof_81"
+        },
+        max_attitude_error_deg: cfg.certify.max_attitude_error_deg,
+        q_identity,
+        q_optimal,
+        epsilon_star,
+        epsilon_below_bound: cfg.attitude.epsilon < epsilon_star,
+    }
+}
+
+fn hover_section(cfg: &StackConfig) -> HoverSection {
+    let g = hover_gains(cfg);
+    let a = hover_matrix(&g, None);
+    let mut ev: Vec<[f64; 2]> = eigenvalues(&a)
+        .unwrap_or_default()
+        .iter()
+        .map(|z| [z.re, z.im])
+        .collect();
+    ev.sort_by(|x, y| y[0].total_cmp(&x[0]).then(y[1].total_cmp(&x[1])));
+    let sa = spectral_abscissa(&a);
+    let stable_at = |e: f64| spectral_abscissa(&hover_matrix(&g.with_epsilon(e), None)) < 0.0;
+    let wide = epsilon_margins(
+        stable_at,
+        g.epsilon,
+        EPSILON_SEARCH_MIN,
+        EPSILON_SEARCH_MAX_CONTINUOUS,
+        20,
+        EPSILON_TOL,
+    );
+    let epsilon_limit = wide.and_then(|m| m.upper);
+    let epsilon_max = epsilon_limit.filter(|e| *e < 1.0);
+    HoverSection {
+        states: HOVER_STATE_NAMES[..HOVER_STATES].to_vec(),
+        eigenvalues: ev,
+        spectral_abscissa_per_s: sa,
+        stable: sa < 0.0,
+        epsilon_max,
+        stable_for_all_epsilon_up_to_1: matches!(
+            wide,
+            Some(EpsilonMargins { lower: None, .. })
+        ) && epsilon_max.is_none(),
+        epsilon_limit,
+    }
+}
+
+/// Part 3 of the analysis with margins; `margins = false` skips the searches (for [`gate`]).
+fn deployed_section(cfg: &StackConfig, margins: bool) -> anyhow::Result<DeployedSection> {
+    let lp = deployed_loop(cfg);
+    let t = lp.timing;
+    let an = analyse_sampled(&lp).context("invalid loop timing for the sampled analysis")?;
+    let (guidance_trigger, guidance_period_ticks) = match t.guidance {
+        GuidanceSchedule::OnPose => ("pose", t.camera_period_ticks),
+        GuidanceSchedule::FixedRate { period_ticks } => ("fixed_rate", period_ticks),
+    };
+    let mut out = DeployedSection {
+        step_s: t.step_s,
+        imu_period_ticks: t.imu_period_ticks,
+        imu_latency_ticks: t.imu_latency_ticks,
+        camera_period_ticks: t.camera_period_ticks,
+        camera_latency_ticks: t.camera_latency_ticks,
+        guidance_trigger,
+        guidance_period_ticks,
+        actuator_lag_s: lp.actuator_lag_s,
+        common_period_ticks: an.period_ticks,
+        state_dim: an.state_dim,
+        spectral_radius: an.spectral_radius,
+        decay_rate_per_s: an.decay_rate_per_s,
+        stable: an.is_stable(),
+        epsilon_max: None,
+        epsilon_min: None,
+        max_guidance_period_ticks: None,
+        max_guidance_period_s: None,
+        max_camera_latency_ticks: None,
+        max_camera_latency_s: None,
+    };
+    if !margins || !out.stable {
+        return Ok(out);
+    }
+    let m = epsilon_margins(
+        |e| {
+            is_stable(&DeployedLoop {
+                gains: lp.gains.with_epsilon(e),
+                ..lp
+            })
+        },
+        lp.gains.epsilon,
+        EPSILON_SEARCH_MIN,
+        1.0,
+        20,
+        EPSILON_TOL,
+    );
+    out.epsilon_max = m.and_then(|m| m.upper);
+    out.epsilon_min = m.and_then(|m| m.lower);
+    let cap = (TIMING_SEARCH_MAX_S / t.step_s).round().max(1.0) as u64;
+    let with_period = |p: u64| {
+        let mut timing = t;
+        match timing.guidance {
+            GuidanceSchedule::OnPose => timing.camera_period_ticks = p,
+            GuidanceSchedule::FixedRate { .. } => {
+                timing.guidance = GuidanceSchedule::FixedRate { period_ticks: p };
+            }
+        }
+        is_stable(&DeployedLoop { timing, ..lp })
+    };
+    out.max_guidance_period_ticks = largest_stable_integer(with_period, guidance_period_ticks, cap);
+    out.max_guidance_period_s = out.max_guidance_period_ticks.map(|p| p as f64 * t.step_s);
+    let with_latency = |l: u64| {
+        is_stable(&DeployedLoop {
+            timing: LoopTiming {
+                camera_latency_ticks: l,
+                ..t
+            },
+            ..lp
+        })
+    };
+    out.max_camera_latency_ticks = largest_stable_integer(with_latency, t.camera_latency_ticks, cap);
+    out.max_camera_latency_s = out.max_camera_latency_ticks.map(|l| l as f64 * t.step_s);
+    Ok(out)
+}
+
+/// The full analysis of a (validated) configuration.
+///
+/// # Errors
+/// When the loop timing cannot be analysed (invalid rates; validate the config first).
+pub fn analyse(cfg: &StackConfig) -> anyhow::Result<CertifyReport> {
+    let bound = bound_section(cfg);
+    let hover = hover_section(cfg);
+    let deployed = deployed_section(cfg, true)?;
+    let verdict = Verdict::decide(cfg.attitude.epsilon, bound.epsilon_star, deployed.stable);
+    Ok(CertifyReport {
+        schema: SCHEMA,
+        verdict,
+        epsilon: cfg.attitude.epsilon,
+        bound,
+        hover,
+        deployed,
+    })
+}
+
+/// The verdict alone (no margin searches): ε* at the optimal `Q = k I` and ρ as deployed.
+/// Returns `(verdict, ε*, ρ)`.
+///
+/// # Errors
+/// When the loop timing cannot be analysed.
+pub fn verdict(cfg: &StackConfig) -> anyhow::Result<(Verdict, f64, f64)> {
+    let eps_star = epsilon_star(cfg);
+    let d = deployed_section(cfg, false)?;
+    Ok((
+        Verdict::decide(cfg.attitude.epsilon, eps_star, d.stable),
+        eps_star,
+        d.spectral_radius,
+    ))
+}
+
+/// The pre-flight check of `kestrel sim` / `kestrel fly`: computes the verdict, prints one line
+/// (`certify: <verdict> (...)`) on standard output, and refuses (returns an error) a
+/// configuration that is `unstable_as_deployed` unless `allow_unstable`.
+///
+/// # Errors
+/// `unstable_as_deployed` without `allow_unstable`, or a timing that cannot be analysed.
+pub fn gate(cfg: &StackConfig, allow_unstable: bool) -> anyhow::Result<Verdict> {
+    let (v, eps_star, rho) = verdict(cfg)?;
+    let eps = cfg.attitude.epsilon;
+    let cmp = if eps < eps_star { "<" } else { ">=" };
+    println!(
+        "certify: {v} (epsilon = {eps} {cmp} epsilon* = {eps_star:.3e}; spectral radius as deployed {rho:.6} over one common period)"
+    );
+    if v == Verdict::UnstableAsDeployed {
+        if allow_unstable {
+            println!("certify: unstable as deployed, continuing because of --allow-unstable");
+        } else {
+            anyhow::bail!(
+                "the configuration is unstable as deployed (linearised at hover, spectral radius {rho:.6} >= 1); run `kestrel certify` for margins, or pass --allow-unstable to fly it anyway"
+            );
+        }
+    }
+    Ok(v)
+}
+
+fn opt_f(v: Option<f64>, unit: &str) -> String {
+    v.map_or("-".to_string(), |x| format!("{x:.6}{unit}"))
+}
+
+fn bound_lines(out: &mut String, name: &str, b: &Option<BoundAtQ>) {
+    let Some(b) = b else {
+        let _ = writeln!(out, "  {name}: not computable");
+        return;
+    };
+    let _ = writeln!(out, "  {name} (k = {:.6e}):", b.q_scale);
+    let _ = writeln!(
+        out,
+        "    lambda_min(P) = K2 = {:.6e}, lambda_max(P) = {:.6e}, c = {}, eta_max = 4 - V_max/l = {:.6}",
+        b.lambda_min_p,
+        b.lambda_max_p,
+        b.c.map_or("undefined ((53) fails)".to_string(), |c| format!("{c:.6}")),
+        b.eta_max
+    );
+    let _ = writeln!(
+        out,
+        "    s1 = {:.6e}, s2 = {:.6}, s3 = {:.6}, a = {:.6e}",
+        b.s[0], b.s[1], b.s[2], b.a
+    );
+    let _ = writeln!(
+        out,
+        "    eps*1 (65) = {:.6e}, eps*2 (70) = {:.6e}, eps* (71) = {:.6e}",
+        b.epsilon_star_1, b.epsilon_star_2, b.epsilon_star
+    );
+    let _ = writeln!(
+        out,
+        "    V(0) = S(0) + L(0) = {:.6} + {:.6} = {:.6}; V_max (52) = {:.6}: (52) {}, (53) {}",
+        b.s0,
+        b.l0,
+        b.v0,
+        b.v_max,
+        if b.condition_52 { "holds" } else { "fails" },
+        if b.condition_53 { "holds" } else { "fails" }
+    );
+}
+
+/// Human-readable rendering of a report.
+pub fn render_text(origin: &str, r: &CertifyReport) -> String {
+    let mut o = String::new();
+    let b = &r.bound;
+    let h = &r.hover;
+    let d = &r.deployed;
+    let _ = writeln!(o, "kestrel certify: {origin}");
+    let _ = writeln!(o, "verdict: {}", r.verdict);
+    let _ = writeln!(
+        o,
+        "1. Paper's bound (Section 6): epsilon = {} {} epsilon* = {:.6e}",
+        r.epsilon,
+        if b.epsilon_below_bound { "<" } else { ">=" },
+        b.epsilon_star
+    );
+    let _ = writeln!(
+        o,
+        "  thrust bounds (76): eps_g = {:.4} N, T_min = {:.4} N, T_max = {:.4} N; c from {}",
+        b.thrust_margin_n,
+        b.thrust_min_n,
+        b.thrust_max_n,
+        match b.max_attitude_error_deg {
+            Some(g) => format!("the stated attitude-error bound {g} deg: c = cos(gamma/2)"),
+            None => "the proof (77)-(81): c = sqrt(eta_max)/2".to_string(),
+        }
+    );
+    bound_lines(&mut o, "Q = I", &b.q_identity);
+    bound_lines(
+        &mut o,
+        "Q = k I maximising eps* (P scales with k; 1-D search on ln k)",
+        &b.q_optimal,
+    );
+    let _ = writeln!(
+        o,
+        "2. Hover linearisation (continuous time, ideal actuators; 15 states xi, v, alpha, theta, Omega):"
+    );
+    let _ = writeln!(
+        o,
+        "  spectral abscissa {:.6} 1/s ({})",
+        h.spectral_abscissa_per_s,
+        if h.stable { "stable" } else { "UNSTABLE" }
+    );
+    let evs: Vec<String> = h
+        .eigenvalues
+        .iter()
+        .map(|[re, im]| {
+            if *im == 0.0 {
+                format!("{re:.4}")
+            } else {
+                format!("{re:.4}{im:+.4}i")
+            }
+        })
+        .collect();
+    let _ = writeln!(o, "  eigenvalues: {}", evs.join(", "));
+    let _ = writeln!(
+        o,
+        "  epsilon limit: {}",
+        match (h.epsilon_max, h.stable_for_all_epsilon_up_to_1, h.epsilon_limit) {
+            (Some(e), _, _) => format!("stable up to epsilon = {e:.4}"),
+            (None, true, Some(l)) => format!(
+                "stable for every epsilon in (0, 1] (first instability at epsilon = {l:.4}, outside the configurable range)"
+            ),
+            (None, true, None) => "stable for every epsilon in (0, 10]".to_string(),
+            (None, false, _) => "stable up to 1 but not down to 1e-3".to_string(),
+        }
+    );
+    let _ = writeln!(
+        o,
+        "3. As deployed (h = {} s; IMU every {} ticks + {} latency; camera every {} ticks + {} latency; guidance {} every {} ticks; actuator lag {}):",
+        d.step_s,
+        d.imu_period_ticks,
+        d.imu_latency_ticks,
+        d.camera_period_ticks,
+        d.camera_latency_ticks,
+        d.guidance_trigger,
+        d.guidance_period_ticks,
+        opt_f(d.actuator_lag_s, " s")
+    );
+    let _ = writeln!(
+        o,
+        "  lifted over N = {} ticks, {} states: spectral radius {:.8} ({}), decay rate ln(rho)/(N h) = {:.6} 1/s",
+        d.common_period_ticks,
+        d.state_dim,
+        d.spectral_radius,
+        if d.stable { "stable" } else { "UNSTABLE" },
+        d.decay_rate_per_s
+    );
+    if d.stable {
+        let _ = writeln!(
+            o,
+            "  epsilon: stable from {} to {}",
+            d.epsilon_min.map_or("1e-3 (or below)".to_string(), |e| format!("{e:.4}")),
+            d.epsilon_max.map_or("1 (or above)".to_string(), |e| format!("{e:.4}"))
+        );
+        let _ = writeln!(
+            o,
+            "  largest stable guidance period: {} ticks ({}); largest stable camera latency: {} ticks ({})",
+            d.max_guidance_period_ticks
+                .map_or("-".to_string(), |p| p.to_string()),
+            opt_f(d.max_guidance_period_s, " s"),
+            d.max_camera_latency_ticks
+                .map_or("-".to_string(), |p| p.to_string()),
+            opt_f(d.max_camera_latency_s, " s"),
+        );
+    }
+    o
+}
+
+/// Run `kestrel certify`.
+///
+/// # Errors
+/// A configuration error (exit code 2), an analysis or IO error.
+pub fn run(args: &CertifyArgs) -> anyhow::Result<()> {
+    let cfg = kestrel_config::load(&args.config)?;
+    let origin = args.config.display().to_string();
+    let report = analyse(&cfg).with_context(|| format!("{origin}: cannot analyse"))?;
+    let json = serde_json::to_string_pretty(&report)?;
+    match &args.json {
+        Some(p) if p.as_os_str() == "-" => println!("{json}"),
+        Some(p) => {
+            print!("{}", render_text(&origin, &report));
+            std::fs::write(p, json + "\n")
+                .with_context(|| format!("cannot write {}", p.display()))?;
+            println!("wrote {}", p.display());
+        }
+        None => print!("{}", render_text(&origin, &report)),
+    }
+    Ok(())
+}

@@ -1,0 +1,776 @@
+//! `kestrel fly [--config config/sitl.toml] [--duration-s S] [--out DIR]
+//! [--instance NAME] [--timing realtime|lockstep] [--no-plot]`: launch the
+//! four flight processes, record the flight, stop everything, report.
+//!
+//! 1. The whole configuration (with the overrides) is validated first: on a
+//!    bad config nothing is started and the exit code is 2.
+//! 2. The launcher opens the bus (node `launcher`), subscribes to every topic
+//!    with the deepest queue the topic allows (the recorder), announces itself
+//!    on the status topic, then spawns `std::env::current_exe()` four times in
+//!    the hidden multi-call form `kestrel process <role> --config F
+//!    --instance N --timing T --duration-s S`. Each child leads its own
+//!    process group and gets SIGTERM if the launcher dies
+//!    (`PR_SET_PDEATHSIG`); their stderr/stdout are collected, prefixed with
+//!    `[role]`, into the run folder's `stack.log`.
+//! 3. While flying, the recorder writes every sample to `flight.mcap`
+//!    (kestrel-recorder) and feeds `PlantTruth`, `AttitudeSetpoint`,
+//!    `ActuatorCommand` and the applied `PositionSetpoint`s to a
+//!    `kestrel_nodes::AlignedRecorder` — the same association by stamp that
+//!    `kestrel sim` uses — so `trajectory.csv` / `summary.json` of a lockstep
+//!    flight are byte-identical to `kestrel sim`'s. In lockstep it acks the
+//!    newest tick drained on `lockstep_ack/recorder` (io's flow control).
+//! 4. A process that exits early is reported (exit status and the last lines
+//!    of its log) and the stack is stopped. At the end (io reached the
+//!    duration) or on Ctrl-C the processes are stopped **attitude first**
+//!    (it publishes a disarmed command: motors to zero), then io, guidance,
+//!    vision: SIGTERM, then SIGKILL to the process group after a grace period.
+//!    Dropping the launcher's process table kills whatever is left.
+//! 5. Files: `flight.mcap`, `trajectory.csv`, `summary.json`, `stack.log`,
+//!    `processes.json` (per process: configured/achieved rate, loops,
+//!    overruns, missed samples, worst latency, pid, exit status) and the
+//!    figures of kestrel-plot (unless `--no-plot`).
+
+use crate::process::{Role, TimingArg, bus_events, load_config};
+use anyhow::{Context, bail};
+use kestrel_bus::msg::{
+    ActuatorCommand, AttitudeSetpoint, Header, ImuSample, LockstepAck, PlantTruth, PoseSample,
+    PositionSetpoint, ProcessStatus, mode, process_id,
+};
+use kestrel_bus::{Bus, BusOptions, Publisher, Subscriber, Topic, now_ns};
+use kestrel_config::{StackConfig, Timing};
+use kestrel_nodes::{AlignedRecorder, Epoch, TrajectoryRecorder};
+use kestrel_recorder::{FlightRecorder, RecorderOptions, RunDir};
+use std::collections::{HashMap, VecDeque};
+use std::fs::File;
+use std::io::{BufRead, BufReader, BufWriter, IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+/// Arguments of `kestrel fly`.
+#[derive(Debug, clap::Args)]
+pub struct FlyArgs {
+    /// Stack configuration file (TOML).
+    #[arg(long, value_name = "FILE", default_value = "config/sitl.toml")]
+    pub config: PathBuf,
+    /// Override scenario.duration_s (simulated seconds of flight).
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
+    pub duration_s: Option<f64>,
+    /// Run folder (default: a new runs/<UTC time>-<instance>/).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Override stack.instance (bus instance name; use a unique one per parallel run).
+    #[arg(long, value_name = "NAME")]
+    pub instance: Option<String>,
+    /// Override stack.timing.
+    #[arg(long, value_enum, value_name = "T")]
+    pub timing: Option<TimingArg>,
+    /// Do not render the figures at the end.
+    #[arg(long)]
+    pub no_plot: bool,
+    /// Grace period between SIGTERM and SIGKILL when stopping a process, ms.
+    #[arg(long, value_name = "MS", default_value_t = 3000)]
+    pub grace_ms: u64,
+}
+
+/// Lines of each process's log kept for an early-exit report.
+const LOG_TAIL: usize = 20;
+
+/// stack.log writer shared by the log-collecting threads.
+#[derive(Debug)]
+struct LogSink {
+    file: File,
+    tails: HashMap<&'static str, VecDeque<String>>,
+}
+
+type SharedLog = Arc<Mutex<LogSink>>;
+
+fn log_line(log: &SharedLog, who: &'static str, line: &str) {
+    if let Ok(mut l) = log.lock() {
+        let _ = writeln!(l.file, "[{who}] {line}");
+        let t = l.tails.entry(who).or_default();
+        if t.len() == LOG_TAIL {
+            t.pop_front();
+        }
+        t.push_back(line.to_string());
+    }
+}
+
+fn log_tail(log: &SharedLog, who: &str) -> Vec<String> {
+    log.lock()
+        .ok()
+        .and_then(|l| l.tails.get(who).map(|t| t.iter().cloned().collect()))
+        .unwrap_or_default()
+}
+
+fn collect<R: std::io::Read + Send + 'static>(
+    log: SharedLog,
+    who: &'static str,
+    r: R,
+) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        for line in BufReader::new(r).lines() {
+            match line {
+                Ok(l) => log_line(&log, who, &l),
+                Err(_) => break,
+            }
+        }
+    })
+}
+
+/// One child process.
+#[derive(Debug)]
+struct Proc {
+    role: Role,
+    child: Child,
+    pid: u32,
+    status: Option<ExitStatus>,
+    readers: Vec<std::thread::JoinHandle<()>>,
+}
+
+/// The spawned processes; dropping it kills (SIGKILL to each process group)
+/// and reaps whatever is still running, so no process is ever left behind.
+#[derive(Debug, Default)]
+struct ProcTable {
+    procs: Vec<Proc>,
+}
+
+impl ProcTable {
+    fn poll(&mut self) -> Option<(Role, ExitStatus)> {
+        for p in &mut self.procs {
+            if p.status.is_none()
+                && let Ok(Some(s)) = p.child.try_wait()
+            {
+                p.status = Some(s);
+                return Some((p.role, s));
+            }
+        }
+        None
+    }
+
+    fn get(&mut self, role: Role) -> Option<&mut Proc> {
+        self.procs.iter_mut().find(|p| p.role == role)
+    }
+}
+
+impl Drop for ProcTable {
+    fn drop(&mut self) {
+        for p in &mut self.procs {
+            if p.status.is_none() {
+                let _ = kestrel_rt::kill_process_group(p.pid, kestrel_rt::SIGKILL);
+                p.status = p.child.wait().ok();
+            }
+        }
+        for p in &mut self.procs {
+            for r in p.readers.drain(..) {
+                let _ = r.join();
+            }
+        }
+    }
+}
+
+fn spawn(
+    role: Role,
+    exe: &Path,
+    config: &Path,
+    cfg: &StackConfig,
+    log: &SharedLog,
+) -> anyhow::Result<Proc> {
+    use std::os::unix::process::CommandExt;
+    let timing = match cfg.stack.timing {
+        Timing::Lockstep => "lockstep",
+        Timing::Realtime => "realtime",
+    };
+    let mut cmd = Command::new(exe);
+    cmd.arg("process")
+        .arg(role.name())
+        .arg("--config")
+        .arg(config)
+        .arg("--instance")
+        .arg(&cfg.stack.instance)
+        .arg("--timing")
+        .arg(timing)
+        .arg("--duration-s")
+        .arg(format!("{:?}", cfg.scenario.duration_s))
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .process_group(0);
+    if std::env::var_os("RUST_LOG").is_none() {
+        cmd.env("RUST_LOG", "info");
+    }
+    let mut child = cmd
+        .spawn()
+        .with_context(|| format!("cannot start {} ({})", role.name(), exe.display()))?;
+    let pid = child.id();
+    let mut readers = Vec::new();
+    if let Some(e) = child.stderr.take() {
+        readers.push(collect(log.clone(), role.name(), e));
+    }
+    if let Some(o) = child.stdout.take() {
+        readers.push(collect(log.clone(), role.name(), o));
+    }
+    log_line(log, "launcher", &format!("started {} pid {pid}", role.name()));
+    Ok(Proc {
+        role,
+        child,
+        pid,
+        status: None,
+        readers,
+    })
+}
+
+/// Per-process figures for the summary table and processes.json.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct ProcessReport {
+    /// Process name.
+    pub name: String,
+    /// OS process id.
+    pub pid: u32,
+    /// Configured loop rate, Hz.
+    pub configured_rate_hz: f64,
+    /// Mean of the achieved rates reported during the flight (status windows
+    /// entirely inside the flight), Hz; null if none.
+    pub achieved_rate_hz: Option<f64>,
+    /// Lowest reported achieved rate during the flight, Hz.
+    pub achieved_rate_min_hz: Option<f64>,
+    /// Highest reported achieved rate during the flight, Hz.
+    pub achieved_rate_max_hz: Option<f64>,
+    /// Loop iterations (last status).
+    pub loops: u64,
+    /// Overruns (last status).
+    pub overruns: u64,
+    /// Missed input samples (last status).
+    pub missed_samples: u64,
+    /// Worst latency, ns (last status).
+    pub worst_latency_ns: u64,
+    /// Last error / event text.
+    pub last_error: String,
+    /// Exit status as text.
+    pub exit: String,
+    #[serde(skip)]
+    rate_sum: f64,
+    #[serde(skip)]
+    rate_n: u64,
+    #[serde(skip)]
+    rate_last_stamp: u64,
+}
+
+/// The recorder side of the launcher: deep subscribers on every topic.
+struct Rec {
+    truth: Subscriber<PlantTruth>,
+    imu: Subscriber<ImuSample>,
+    pose: Subscriber<PoseSample>,
+    setpoint: Subscriber<AttitudeSetpoint>,
+    command: Subscriber<ActuatorCommand>,
+    request: Subscriber<PositionSetpoint>,
+    applied: Subscriber<PositionSetpoint>,
+    status: Subscriber<ProcessStatus>,
+    acks: Vec<Subscriber<LockstepAck>>,
+    mcap: Option<FlightRecorder>,
+    aligned: Option<AlignedRecorder>,
+    newest_truth: Option<PlantTruth>,
+    newest_setpoint: Option<AttitudeSetpoint>,
+    chi_d: [f64; 3],
+    statuses: HashMap<u32, ProcessStatus>,
+    mcap_error: Option<String>,
+}
+
+impl Rec {
+    fn open(bus: &Bus, cfg: &StackConfig, mcap: FlightRecorder) -> anyhow::Result<Self> {
+        let mut acks = Vec::new();
+        for r in ["vision", "guidance", "attitude"] {
+            acks.push(
+                bus.subscriber_on_with_buffer::<LockstepAck>(r, LockstepAck::QOS.max_buffer)?,
+            );
+        }
+        let epoch = match cfg.stack.timing {
+            Timing::Lockstep => Epoch::Fixed(0),
+            Timing::Realtime => Epoch::FirstArmedTruth,
+        };
+        let sp = cfg.setpoint_m();
+        Ok(Self {
+            truth: bus.subscriber_with_buffer(PlantTruth::QOS.max_buffer)?,
+            imu: bus.subscriber_with_buffer(ImuSample::QOS.max_buffer)?,
+            pose: bus.subscriber_with_buffer(PoseSample::QOS.max_buffer)?,
+            setpoint: bus.subscriber_with_buffer(AttitudeSetpoint::QOS.max_buffer)?,
+            command: bus.subscriber_with_buffer(ActuatorCommand::QOS.max_buffer)?,
+            request: bus.subscriber_with_buffer(PositionSetpoint::QOS.max_buffer)?,
+            applied: bus
+                .subscriber_on_with_buffer("applied", PositionSetpoint::QOS.max_buffer)?,
+            status: bus.subscriber_with_buffer(ProcessStatus::QOS.max_buffer)?,
+            acks,
+            mcap: Some(mcap),
+            aligned: Some(AlignedRecorder::new(
+                TrajectoryRecorder::for_config(cfg),
+                epoch,
+            )),
+            newest_truth: None,
+            newest_setpoint: None,
+            chi_d: [sp.x, sp.y, sp.z],
+            statuses: HashMap::new(),
+            mcap_error: None,
+        })
+    }
+
+    fn log<T: kestrel_recorder::Recordable>(&mut self, m: &T) {
+        if let Some(w) = self.mcap.as_mut()
+            && let Err(e) = w.record(m)
+            && self.mcap_error.is_none()
+        {
+            self.mcap_error = Some(e.to_string());
+        }
+    }
+
+    /// Drain every topic: truth first, so every setpoint/command stamped at
+    /// or before a drained truth's predecessor has been drained too.
+    fn drain(&mut self) -> anyhow::Result<usize> {
+        let mut n = 0;
+        while let Some(t) = self.truth.receive()? {
+            self.log(&t);
+            if let Some(a) = self.aligned.as_mut() {
+                a.push_truth(&t);
+            }
+            self.newest_truth = Some(t);
+            n += 1;
+        }
+        while let Some(m) = self.imu.receive()? {
+            self.log(&m);
+        }
+        while let Some(m) = self.pose.receive()? {
+            self.log(&m);
+        }
+        while let Some(m) = self.setpoint.receive()? {
+            self.log(&m);
+            if let Some(a) = self.aligned.as_mut() {
+                a.push_setpoint(&m);
+            }
+            self.newest_setpoint = Some(m);
+        }
+        while let Some(m) = self.command.receive()? {
+            self.log(&m);
+            if let Some(a) = self.aligned.as_mut() {
+                a.push_command(&m);
+            }
+        }
+        while let Some(m) = self.request.receive()? {
+            self.log(&m);
+        }
+        while let Some(m) = self.applied.receive()? {
+            self.log(&m);
+            if let Some(a) = self.aligned.as_mut() {
+                a.push_position_setpoint(&m);
+            }
+            self.chi_d = m.position_m;
+        }
+        while let Some(m) = self.status.receive()? {
+            self.log(&m);
+            self.statuses.insert(m.process, m);
+        }
+        for i in 0..self.acks.len() {
+            while let Some(m) = self.acks[i].receive()? {
+                self.log(&m);
+            }
+        }
+        Ok(n)
+    }
+
+    fn error_norm(&self) -> Option<f64> {
+        let t = self.newest_truth?;
+        let d = self.chi_d;
+        Some(
+            ((t.position_m[0] - d[0]).powi(2)
+                + (t.position_m[1] - d[1]).powi(2)
+                + (t.position_m[2] - d[2]).powi(2))
+            .sqrt(),
+        )
+    }
+}
+
+/// Where the flight stands, for the progress line.
+fn progress_line(rec: &Rec, cfg: &StackConfig) -> String {
+    let t = rec
+        .aligned
+        .as_ref()
+        .and_then(|a| a.latest_time_ns())
+        .map_or(0.0, |t| t as f64 * 1e-9);
+    let err = rec
+        .error_norm()
+        .map_or_else(|| "-".to_string(), |e| format!("{e:.3}"));
+    let mut s = format!(
+        "t {t:7.2}/{:.1} s  |xi| {err} m ",
+        cfg.scenario.duration_s
+    );
+    let mut worst = 0u64;
+    for r in [Role::Io, Role::Attitude, Role::Guidance, Role::Vision] {
+        match rec.statuses.get(&r.id()) {
+            Some(st) => {
+                s.push_str(&format!(" {} {:.0} Hz", r.name(), st.achieved_rate_hz));
+                worst = worst.max(st.worst_latency_ns);
+            }
+            None => s.push_str(&format!(" {} -", r.name())),
+        }
+    }
+    s.push_str(&format!("  worst lat {:.2} ms", worst as f64 * 1e-6));
+    s
+}
+
+/// Run `kestrel fly`.
+///
+/// # Errors
+/// A configuration error (exit 2), a process that failed, or IO errors (exit 1).
+pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
+    // 1. Validate everything before starting anything.
+    let cfg = load_config(
+        &args.config,
+        args.instance.as_deref(),
+        args.timing,
+        args.duration_s,
+    )?;
+    let config_path = args
+        .config
+        .canonicalize()
+        .with_context(|| format!("cannot resolve {}", args.config.display()))?;
+    let exe = std::env::current_exe().context("cannot find the kestrel executable")?;
+    let lockstep = cfg.stack.timing == Timing::Lockstep;
+    let instance = cfg.stack.instance.clone();
+
+    // 2. Run folder, log, bus, recorder.
+    let run_dir = match &args.out {
+        Some(d) => RunDir::create_at(d, false)?,
+        None => RunDir::create_timestamped("runs", &instance)?,
+    };
+    let log: SharedLog = Arc::new(Mutex::new(LogSink {
+        file: File::create(run_dir.stack_log())
+            .with_context(|| format!("cannot create {}", run_dir.stack_log().display()))?,
+        tails: HashMap::new(),
+    }));
+    let bus = Bus::open(&BusOptions::new(instance.clone(), "launcher").with_events(bus_events(&cfg)))
+        .context("cannot open the bus")?;
+    // After Bus::open: iceoryx2 installs its own handler first (see kestrel-rt).
+    let shutdown = kestrel_rt::ShutdownFlag::install()?;
+    let mcap = FlightRecorder::create(run_dir.flight_mcap(), RecorderOptions::default())?;
+    let mut rec = Rec::open(&bus, &cfg, mcap)?;
+    let mut rec_ack: Publisher<LockstepAck> = bus.publisher_on("recorder")?;
+    let mut my_status: Publisher<ProcessStatus> = bus.publisher()?;
+    let mut announce = |now: u64, m: u32| {
+        let s = ProcessStatus {
+            header: Header {
+                stamp_ns: now,
+                ..Header::default()
+            },
+            process: process_id::LAUNCHER,
+            pid: std::process::id(),
+            mode: m,
+            ..ProcessStatus::default()
+        };
+        let _ = my_status.publish(&s);
+    };
+    announce(now_ns(), mode::NORMAL);
+    log_line(
+        &log,
+        "launcher",
+        &format!(
+            "kestrel fly: config {} instance {instance} timing {} duration {} s",
+            config_path.display(),
+            if lockstep { "lockstep" } else { "realtime" },
+            cfg.scenario.duration_s
+        ),
+    );
+
+    // 3. Start the processes (multi-call form of this very executable).
+    let mut table = ProcTable::default();
+    for role in [Role::Vision, Role::Guidance, Role::Attitude, Role::Io] {
+        let p = spawn(role, &exe, &config_path, &cfg, &log)?;
+        table.procs.push(p);
+    }
+    let pids: Vec<String> = table
+        .procs
+        .iter()
+        .map(|p| format!("{} {}", p.role.name(), p.pid))
+        .collect();
+    println!(
+        "kestrel fly: {} ({}), instance {instance}, run folder {}",
+        config_path.display(),
+        if lockstep { "lockstep" } else { "realtime" },
+        run_dir.path().display()
+    );
+    println!("  processes (pid): {}", pids.join(", "));
+
+    // 4. Fly: record, supervise, show progress.
+    let step_ns = cfg.step_ns();
+    let n_ticks = cfg.duration_ticks();
+    let end_ns = n_ticks * step_ns;
+    let tty = std::io::stdout().is_terminal();
+    let progress_period = if tty { 200_000_000 } else { 2_000_000_000 };
+    let mut next_progress = now_ns() + progress_period;
+    let mut next_announce = now_ns() + crate::process::STATUS_PERIOD_NS;
+    let keep = if lockstep { 1 } else { 50 };
+    let mut failure: Option<String> = None;
+    let mut interrupted = false;
+    let mut reports: HashMap<u32, ProcessReport> = HashMap::new();
+    let started = now_ns();
+    let mut release_wall: Option<u64> = None;
+    loop {
+        let drained = rec.drain()?;
+        if let Some(a) = rec.aligned.as_mut() {
+            a.advance(keep);
+        }
+        if lockstep
+            && drained > 0
+            && let Some(t) = rec.newest_truth
+        {
+            let _ = rec_ack.publish(&LockstepAck {
+                header: Header {
+                    stamp_ns: t.header.stamp_ns,
+                    ..Header::default()
+                },
+                tick: t.header.stamp_ns / step_ns,
+                process: process_id::LAUNCHER,
+                reserved: 0,
+            });
+        }
+        let now = now_ns();
+        let flight_t = rec.aligned.as_ref().and_then(|a| a.latest_time_ns());
+        if release_wall.is_none() && flight_t.is_some() {
+            release_wall = Some(now);
+        }
+        // Rates: only status windows that lie inside the flight.
+        for (id, st) in &rec.statuses {
+            let r = reports.entry(*id).or_default();
+            r.pid = st.pid;
+            r.loops = st.loop_count;
+            r.overruns = st.overruns;
+            r.missed_samples = st.missed_samples;
+            r.worst_latency_ns = st.worst_latency_ns;
+            r.last_error = st.last_error().to_string();
+            r.configured_rate_hz = st.configured_rate_hz;
+        }
+        if let Some(rw) = release_wall
+            && flight_t.is_some_and(|t| t < end_ns)
+        {
+            for (id, st) in &rec.statuses {
+                if st.header.stamp_ns > rw + 1_300_000_000 && st.header.stamp_ns + 250_000_000 > now
+                {
+                    let r = reports.entry(*id).or_default();
+                    // Each status counted once: stamp strictly newer than the last one used.
+                    if st.header.stamp_ns != r.last_used_stamp() {
+                        r.add_rate(st.achieved_rate_hz, st.header.stamp_ns);
+                    }
+                }
+            }
+        }
+        if let Some((role, status)) = table.poll() {
+            let tail = log_tail(&log, role.name());
+            failure = Some(format!(
+                "process {} (pid {}) exited early with {status}; last lines of its log:\n    {}",
+                role.name(),
+                table.get(role).map_or(0, |p| p.pid),
+                tail.join("\n    ")
+            ));
+            break;
+        }
+        if flight_t.is_some_and(|t| t >= end_ns) {
+            break;
+        }
+        if shutdown.is_set() {
+            interrupted = true;
+            break;
+        }
+        if !lockstep && release_wall.is_none() && now > started + 120_000_000_000 {
+            failure = Some("the vehicle was never released (no armed command)".to_string());
+            break;
+        }
+        if now >= next_announce {
+            announce(now, mode::NORMAL);
+            next_announce = now + crate::process::STATUS_PERIOD_NS;
+        }
+        if now >= next_progress {
+            let line = progress_line(&rec, &cfg);
+            if tty {
+                print!("\r{line}\x1b[K");
+                let _ = std::io::stdout().flush();
+            } else {
+                println!("  {line}");
+            }
+            next_progress = now + progress_period;
+        }
+        if let Some(w) = rec.mcap.as_mut() {
+            w.poll_flush(now)?;
+        }
+        std::thread::sleep(Duration::from_millis(if lockstep { 1 } else { 5 }));
+    }
+    if tty {
+        println!();
+    }
+
+    // 5. Stop: attitude first (motors to zero), then io, guidance, vision.
+    let grace = args.grace_ms * 1_000_000;
+    for role in Role::STOP_ORDER {
+        let Some(p) = table.get(role) else { continue };
+        if p.status.is_some() {
+            continue;
+        }
+        let pid = p.pid;
+        let _ = kestrel_rt::signal_process(pid, kestrel_rt::SIGTERM);
+        let deadline = now_ns() + grace;
+        loop {
+            let _ = rec.drain();
+            let Some(p) = table.get(role) else { break };
+            if let Ok(Some(s)) = p.child.try_wait() {
+                p.status = Some(s);
+                break;
+            }
+            if now_ns() > deadline {
+                log_line(
+                    &log,
+                    "launcher",
+                    &format!("{} did not stop within {} ms: SIGKILL", role.name(), args.grace_ms),
+                );
+                let _ = kestrel_rt::kill_process_group(pid, kestrel_rt::SIGKILL);
+                p.status = p.child.wait().ok();
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+    let _ = rec.drain();
+    announce(now_ns(), mode::STOPPING);
+    for p in &table.procs {
+        let r = reports.entry(p.role.id()).or_default();
+        r.name = p.role.name().to_string();
+        r.pid = p.pid;
+        r.exit = p
+            .status
+            .map_or_else(|| "unknown".to_string(), |s| s.to_string());
+        if r.configured_rate_hz == 0.0 {
+            r.configured_rate_hz = p.role.configured_rate_hz(&cfg);
+        }
+        r.finish_rate();
+    }
+    drop(table); // reaps, joins the log readers
+
+    // 6. Files.
+    let aligned = rec.aligned.take().context("recorder state lost")?;
+    let traj = aligned.finish();
+    let csv = run_dir.trajectory_csv();
+    traj.write_csv(BufWriter::new(
+        File::create(&csv).with_context(|| format!("cannot create {}", csv.display()))?,
+    ))
+    .with_context(|| format!("cannot write {}", csv.display()))?;
+    let json = run_dir.summary_json();
+    traj.write_summary_json(BufWriter::new(
+        File::create(&json).with_context(|| format!("cannot create {}", json.display()))?,
+    ))
+    .with_context(|| format!("cannot write {}", json.display()))?;
+    let mut rows: Vec<ProcessReport> = [Role::Io, Role::Attitude, Role::Guidance, Role::Vision]
+        .into_iter()
+        .filter_map(|r| reports.remove(&r.id()))
+        .collect();
+    for r in &mut rows {
+        if r.name.is_empty() {
+            r.name = "?".into();
+        }
+    }
+    let procs_json = run_dir.path().join("processes.json");
+    std::fs::write(&procs_json, serde_json::to_string_pretty(&rows)?)
+        .with_context(|| format!("cannot write {}", procs_json.display()))?;
+    let mcap_stats = rec.mcap.take().map(|w| w.finish()).transpose()?;
+    if let Some(e) = &rec.mcap_error {
+        tracing::warn!("flight log: {e}");
+    }
+    let figures = if args.no_plot || traj.rows().is_empty() {
+        Vec::new()
+    } else {
+        match kestrel_plot::render_run(run_dir.path(), None) {
+            Ok(f) => f,
+            Err(e) => {
+                eprintln!("warning: cannot render the figures: {e}");
+                Vec::new()
+            }
+        }
+    };
+
+    // 7. Report.
+    let s = traj.summary();
+    let wall_s = release_wall.map_or(0.0, |r| (now_ns().saturating_sub(r)) as f64 * 1e-9);
+    println!(
+        "  flew {:.3} s of simulated time{}",
+        s.duration_s,
+        if lockstep && wall_s > 0.0 {
+            format!(" ({:.1}x real time incl. shutdown)", s.duration_s / wall_s)
+        } else {
+            String::new()
+        }
+    );
+    println!(
+        "  {:<9} {:>11} {:>12} {:>9} {:>9} {:>8} {:>12}  exit",
+        "process", "rate cfg Hz", "achieved Hz", "loops", "overruns", "missed", "worst lat ms"
+    );
+    for r in &rows {
+        println!(
+            "  {:<9} {:>11.2} {:>12} {:>9} {:>9} {:>8} {:>12.3}  {}",
+            r.name,
+            r.configured_rate_hz,
+            r.achieved_rate_hz
+                .map_or_else(|| "-".to_string(), |v| format!("{v:.2}")),
+            r.loops,
+            r.overruns,
+            r.missed_samples,
+            r.worst_latency_ns as f64 * 1e-6,
+            r.exit
+        );
+    }
+    println!(
+        "  final position error {:.6} m; {}",
+        s.final_position_error_norm_m,
+        match s.settle_time_s {
+            Some(t) => format!("settled below 0.1 m after {t:.3} s"),
+            None => "did not settle below 0.1 m".to_string(),
+        }
+    );
+    if let Some(st) = &mcap_stats {
+        println!(
+            "  flight log {} ({} messages)",
+            run_dir.flight_mcap().display(),
+            st.total_messages
+        );
+    }
+    println!(
+        "  trajectory {} ({} rows), summary {}, processes {}, log {}",
+        csv.display(),
+        traj.rows().len(),
+        json.display(),
+        procs_json.display(),
+        run_dir.stack_log().display()
+    );
+    if !figures.is_empty() {
+        println!("  figures in {}", run_dir.path().display());
+    }
+    if let Some(f) = failure {
+        bail!("{f}");
+    }
+    if interrupted {
+        println!("  interrupted (Ctrl-C): stack stopped");
+    }
+    Ok(())
+}
+
+impl ProcessReport {
+    fn last_used_stamp(&self) -> u64 {
+        self.rate_last_stamp
+    }
+
+    fn add_rate(&mut self, hz: f64, stamp_ns: u64) {
+        self.rate_last_stamp = stamp_ns;
+        self.rate_sum += hz;
+        self.rate_n += 1;
+        self.achieved_rate_min_hz = Some(self.achieved_rate_min_hz.map_or(hz, |m| m.min(hz)));
+        self.achieved_rate_max_hz = Some(self.achieved_rate_max_hz.map_or(hz, |m| m.max(hz)));
+    }
+
+    fn finish_rate(&mut self) {
+        self.achieved_rate_hz = (self.rate_n > 0).then(|| self.rate_sum / self.rate_n as f64);
+    }
+}

@@ -1,0 +1,89 @@
+#!/usr/bin/env python3
+"""A minimal ground station with pymavlink, for tests: listens on --port for a
+vehicle, checks that HEARTBEAT, ATTITUDE_QUATERNION and LOCAL_POSITION_NED
+arrive, then sends (to the address the vehicle's packets came from)
+  1. SET_POSITION_TARGET_LOCAL_NED (position + yaw: --x --y --z --yaw),
+  2. SET_POSITION_TARGET_LOCAL_NED with velocity bits in use (must be refused),
+  3. COMMAND_LONG MAV_CMD_NAV_LAND,
+  4. COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM arm,
+  5. COMMAND_LONG MAV_CMD_DO_SET_SERVO (unsupported by Kestrel),
+and collects COMMAND_ACKs and STATUSTEXTs. Prints one JSON line with what it
+received; exits non-zero if the telemetry never arrived.
+"""
+import argparse
+import json
+import os
+import sys
+import time
+
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil  # noqa: E402
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--port", type=int, required=True)
+    ap.add_argument("--target-system", type=int, default=1)
+    ap.add_argument("--target-component", type=int, default=1)
+    ap.add_argument("--x", type=float, default=1.0)
+    ap.add_argument("--y", type=float, default=-2.0)
+    ap.add_argument("--z", type=float, default=-1.5)
+    ap.add_argument("--yaw", type=float, default=0.5)
+    ap.add_argument("--timeout", type=float, default=10.0)
+    args = ap.parse_args()
+
+    conn = mavutil.mavlink_connection("udpin:127.0.0.1:%d" % args.port, dialect="common",
+                                      source_system=255, source_component=190)
+    m = mavutil.mavlink
+    out = {"heartbeat": None, "attitude": None, "position": None, "sys_status": None,
+           "acks": [], "statustext": []}
+    deadline = time.monotonic() + args.timeout
+    while time.monotonic() < deadline and None in (out["heartbeat"], out["attitude"], out["position"], out["sys_status"]):
+        msg = conn.recv_match(blocking=True, timeout=0.5)
+        if msg is None:
+            continue
+        t = msg.get_type()
+        if t == "HEARTBEAT":
+            out["heartbeat"] = {"type": msg.type, "autopilot": msg.autopilot, "base_mode": msg.base_mode,
+                                "custom_mode": msg.custom_mode, "system_status": msg.system_status,
+                                "sysid": msg.get_srcSystem(), "compid": msg.get_srcComponent(),
+                                "mavlink2": bool(msg.get_msgbuf()[0] == 0xFD)}
+        elif t == "ATTITUDE_QUATERNION":
+            out["attitude"] = [msg.q1, msg.q2, msg.q3, msg.q4, msg.rollspeed, msg.pitchspeed, msg.yawspeed]
+        elif t == "LOCAL_POSITION_NED":
+            out["position"] = [msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz]
+        elif t == "SYS_STATUS":
+            out["sys_status"] = {"health": msg.onboard_control_sensors_health,
+                                 "present": msg.onboard_control_sensors_present}
+    if None in (out["heartbeat"], out["attitude"], out["position"], out["sys_status"]):
+        print(json.dumps(out))
+        sys.exit("telemetry did not arrive")
+
+    ts, tc = args.target_system, args.target_component
+    pos_yaw = (m.POSITION_TARGET_TYPEMASK_VX_IGNORE | m.POSITION_TARGET_TYPEMASK_VY_IGNORE |
+               m.POSITION_TARGET_TYPEMASK_VZ_IGNORE | m.POSITION_TARGET_TYPEMASK_AX_IGNORE |
+               m.POSITION_TARGET_TYPEMASK_AY_IGNORE | m.POSITION_TARGET_TYPEMASK_AZ_IGNORE |
+               m.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+    conn.mav.set_position_target_local_ned_send(0, ts, tc, m.MAV_FRAME_LOCAL_NED, pos_yaw,
+                                                args.x, args.y, args.z, 0, 0, 0, 0, 0, 0, args.yaw, 0)
+    velocity = pos_yaw & ~m.POSITION_TARGET_TYPEMASK_VX_IGNORE
+    conn.mav.set_position_target_local_ned_send(0, ts, tc, m.MAV_FRAME_LOCAL_NED, velocity,
+                                                args.x, args.y, args.z, 1, 0, 0, 0, 0, 0, args.yaw, 0)
+    conn.mav.command_long_send(ts, tc, m.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0, 0)
+    conn.mav.command_long_send(ts, tc, m.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    conn.mav.command_long_send(ts, tc, m.MAV_CMD_DO_SET_SERVO, 0, 1, 1500, 0, 0, 0, 0, 0)
+
+    deadline = time.monotonic() + args.timeout
+    while time.monotonic() < deadline and (len(out["acks"]) < 3 or len(out["statustext"]) < 3):
+        msg = conn.recv_match(type=["COMMAND_ACK", "STATUSTEXT"], blocking=True, timeout=0.5)
+        if msg is None:
+            continue
+        if msg.get_type() == "COMMAND_ACK":
+            out["acks"].append({"command": msg.command, "result": msg.result})
+        else:
+            out["statustext"].append({"severity": msg.severity, "text": msg.text})
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
