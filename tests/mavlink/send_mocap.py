@@ -123,7 +123,6 @@ def main():
         bad[-1] ^= 0xFF                                  # corrupted CRC
         raw.sendto(bytes(bad), dst)
         other = mavutil.mavlink.MAVLink(None, srcSystem=99, srcComponent=args.compid)
-        other.WIRE_PROTOCOL_VERSION = mav.WIRE_PROTOCOL_VERSION
         raw.sendto(pose_msg(args.count).pack(other), dst)  # wrong system id
         raw.sendto(pose_msg(args.count, x=float("nan")).pack(mav), dst)  # NaN
         raw.sendto(mav.heartbeat_encode(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(mav), dst)

@@ -475,7 +475,6 @@ fn run_parent(
     cfg: &BaselineConfig,
     progress: &mut (dyn FnMut(u64, u64) + Send),
 ) -> Result<BaselineResult, BaselineError> {
-    let parent_rt = kestrel_rt::apply(&cfg.parent_rt).to_string();
     let id = NEXT_ID.fetch_add(1, Ordering::Relaxed);
     let pid = std::process::id();
     let period_ns = (1e9 / cfg.rate_hz).round().max(1.0) as u64;
@@ -551,6 +550,9 @@ fn run_parent(
         ))
     })?;
 
+    // Only now: a child spawned from a SCHED_FIFO / pinned thread would
+    // inherit both (and kestrel_rt refuses CPUs outside the inherited mask).
+    let parent_rt = kestrel_rt::apply(&cfg.parent_rt).to_string();
     let block_timeout = Duration::from_nanos(period_ns);
     let mut link = match pending {
         Pending::Ice(l) => l,

@@ -15,7 +15,8 @@
 //!                                         "missed_periods", "unrecorded_hops" } } } ],
 //!   "baselines": { "<transport>.<wait>" (e.g. "iceoryx2.poll", "uds.block"):
 //!                  { "transport", "wait", "rate_hz", "message_bytes",
-//!                    "one_hop": SUMMARY, "two_hop": SUMMARY, "rt": "...", "peer_rt_applied": bool } },
+//!                    "one_hop": SUMMARY, "two_hop": SUMMARY, "rt": "...", "peer_rt_applied": bool,
+//!                    "interrupted": bool } },
 //!   "ratios": { "<run key>.<name>": { "numerator", "denominator", "statistic": "p50",
 //!                                      "value": f64 | null } },
 //!   "goals": [ { "name", "description", "value": f64 | null, "target": f64,
@@ -114,6 +115,8 @@ pub struct BaselineReport {
     pub rt: String,
     /// The peer applied every requested RT setting.
     pub peer_rt_applied: bool,
+    /// SIGINT/SIGTERM stopped the measurement early.
+    pub interrupted: bool,
 }
 
 impl From<&BaselineResult> for BaselineReport {
@@ -127,6 +130,7 @@ impl From<&BaselineResult> for BaselineReport {
             two_hop: r.two_hop.summary(),
             rt: r.parent_rt.clone(),
             peer_rt_applied: r.peer_rt_applied,
+            interrupted: r.interrupted,
         }
     }
 }

@@ -109,7 +109,15 @@ fn json_has_every_documented_key_and_ratios_are_right() {
     assert_eq!(run["loops"]["io"]["iterations"], 1000);
     for key in ["iceoryx2.poll", "uds.poll", "udp.poll"] {
         let b = &v["baselines"][key];
-        for k in ["transport", "wait", "rate_hz", "message_bytes", "rt", "peer_rt_applied"] {
+        for k in [
+            "transport",
+            "wait",
+            "rate_hz",
+            "message_bytes",
+            "rt",
+            "peer_rt_applied",
+            "interrupted",
+        ] {
             assert!(!b[k].is_null(), "{key}.{k}");
         }
         for hop in ["one_hop", "two_hop"] {

@@ -409,11 +409,11 @@ impl StackConfig {
         process("guidance", &self.processes.guidance)?;
         process("vision", &self.processes.vision)?;
 
-        // [failsafe], [geofence], [pose_gate]
-        self.validate_failsafe()?;
-
         // The library crates' own checks (defence in depth; the checks above
         // should already have caught everything they reject).
-        self.library_validation()
+        self.library_validation()?;
+
+        // [failsafe], [geofence], [pose_gate] (after the rates are known good).
+        self.validate_failsafe()
     }
 }

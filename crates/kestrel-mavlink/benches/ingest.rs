@@ -1,5 +1,10 @@
 //! Cost of decoding one pose datagram (framing, CRC, parse, conversion).
-#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::needless_update,
+    missing_docs
+)]
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use kestrel_mavlink::mavlink::dialects::common::{ATT_POS_MOCAP_DATA, MavMessage};
@@ -19,7 +24,11 @@ fn bench(c: &mut Criterion) {
     let bytes = kestrel_mavlink::wire::encode_frame(
         &mut buf,
         MavlinkVersion::V2,
-        MavHeader { system_id: 1, component_id: 1, sequence: 0 },
+        MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: 0,
+        },
         &msg,
     )
     .to_vec();
@@ -29,7 +38,10 @@ fn bench(c: &mut Criterion) {
         cfg.quaternion_tolerance = 0.5;
         let d = PoseDecoder::new(&cfg);
         c.bench_function(&format!("decode_att_pos_mocap_{frame:?}"), |b| {
-            b.iter(|| d.decode_datagram(std::hint::black_box(&bytes), 1_000_000_000, None).unwrap())
+            b.iter(|| {
+                d.decode_datagram(std::hint::black_box(&bytes), 1_000_000_000, None)
+                    .unwrap()
+            })
         });
     }
 }

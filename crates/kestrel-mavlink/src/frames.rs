@@ -112,7 +112,7 @@ pub fn quat_normalize(q: [f64; 4], tolerance: f64) -> Option<[f64; 4]> {
         return None;
     }
     let n = q.iter().map(|c| c * c).sum::<f64>().sqrt();
-    if !(n > 0.0) || (n - 1.0).abs() > tolerance {
+    if n <= 0.0 || (n - 1.0).abs() > tolerance {
         return None;
     }
     let s = if q[0] < 0.0 { -1.0 / n } else { 1.0 / n };

@@ -196,7 +196,13 @@ impl PoseIngestConfig {
 
     /// Check every field; the error names the field, its value and what is allowed.
     pub fn validate(&self) -> Result<(), IngestError> {
-        fn range(field: &'static str, v: f64, lo: f64, hi: f64, lo_open: bool) -> Result<(), IngestError> {
+        fn range(
+            field: &'static str,
+            v: f64,
+            lo: f64,
+            hi: f64,
+            lo_open: bool,
+        ) -> Result<(), IngestError> {
             let ok = v.is_finite() && v <= hi && if lo_open { v > lo } else { v >= lo };
             if ok {
                 Ok(())
@@ -211,10 +217,34 @@ impl PoseIngestConfig {
         range("latency_ms", self.latency_ms, 0.0, 1000.0, false)?;
         range("max_age_ms", self.max_age_ms, 0.0, 10_000.0, true)?;
         range("max_rate_hz", self.max_rate_hz, 0.0, 10_000.0, true)?;
-        range("max_abs_position_m", self.max_abs_position_m, 0.0, 1e7, true)?;
-        range("quaternion_tolerance", self.quaternion_tolerance, 0.0, 0.5, true)?;
-        range("timesync_period_ms", self.timesync_period_ms, 10.0, 60_000.0, false)?;
-        range("timesync_max_rtt_ms", self.timesync_max_rtt_ms, 0.0, 1000.0, true)?;
+        range(
+            "max_abs_position_m",
+            self.max_abs_position_m,
+            0.0,
+            1e7,
+            true,
+        )?;
+        range(
+            "quaternion_tolerance",
+            self.quaternion_tolerance,
+            0.0,
+            0.5,
+            true,
+        )?;
+        range(
+            "timesync_period_ms",
+            self.timesync_period_ms,
+            10.0,
+            60_000.0,
+            false,
+        )?;
+        range(
+            "timesync_max_rtt_ms",
+            self.timesync_max_rtt_ms,
+            0.0,
+            1000.0,
+            true,
+        )?;
         range("rate_window_ms", self.rate_window_ms, 10.0, 60_000.0, false)?;
         if !(1..=4096).contains(&self.max_datagrams_per_poll) {
             return Err(IngestError::Config {
@@ -384,7 +414,9 @@ impl TimesyncEstimator {
             return false;
         };
         self.offset_ns = Some(match self.offset_ns {
-            Some(o) if (i128::from(sample) - i128::from(o)).abs() <= i128::from(RESTART_JUMP_NS) => {
+            Some(o)
+                if (i128::from(sample) - i128::from(o)).abs() <= i128::from(RESTART_JUMP_NS) =>
+            {
                 o + (sample - o) / 8
             }
             _ => sample,
@@ -643,9 +675,9 @@ impl PoseIngest {
         let local_addr = socket.local_addr().map_err(sock_err)?;
         #[cfg(feature = "signing")]
         let signing = config.signing_key.as_ref().map(|k| {
-            SigningVerifier(mavlink::SigningData::from_config(mavlink::SigningConfig::new(
-                k.0, 0, false, false,
-            )))
+            SigningVerifier(mavlink::SigningData::from_config(
+                mavlink::SigningConfig::new(k.0, 0, false, false),
+            ))
         });
         Ok(Self {
             socket,
@@ -809,7 +841,7 @@ impl PoseIngest {
         if frame.version != MavlinkVersion::V2 || !frame.signed {
             return Err(Reject::BadSignature);
         }
-        let mut buf = [0u8; 280];
+        let mut buf = [0u8; mavlink::consts::MAX_FRAME_SIZE];
         let n = bytes.len().min(buf.len());
         buf[..n].copy_from_slice(&bytes[..n]);
         let raw = mavlink::MAVLinkV2MessageRaw::from_bytes_unparsed(buf);
@@ -834,7 +866,10 @@ impl PoseIngest {
             return;
         };
         self.next_timesync_ns = now_ns + ms_to_ns(self.config.timesync_period_ms);
-        self.send(peer, &MavMessage::TIMESYNC(TimesyncEstimator::request(now_ns)));
+        self.send(
+            peer,
+            &MavMessage::TIMESYNC(TimesyncEstimator::request(now_ns)),
+        );
     }
 
     fn send(&mut self, to: SocketAddr, msg: &MavMessage) {

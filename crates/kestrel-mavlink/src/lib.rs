@@ -22,6 +22,10 @@
 //! blocks: sockets are non-blocking and each poll reads a bounded number of
 //! datagrams.
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
+// MAVLink message structs gain fields when any crate in the build enables the
+// mavlink feature `mav2-message-extensions`; `..Default::default()` keeps our
+// struct literals compiling under either feature set.
+#![allow(clippy::needless_update)]
 
 pub mod frames;
 pub mod ingest;

@@ -83,7 +83,10 @@ impl PoseReplay {
         let path = path.as_ref();
         if path.is_dir() {
             Self::from_mcap(path.join("flight.mcap"))
-        } else if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv")) {
+        } else if path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("csv"))
+        {
             Self::from_csv(path)
         } else {
             Self::from_mcap(path)
@@ -101,7 +104,10 @@ impl PoseReplay {
         let mut poses: Vec<PoseSample> = Vec::new();
         for (topic, _log_time, json) in messages {
             if topic == kestrel_recorder::Topic::Pose.name() {
-                poses.push(kestrel_recorder::decode::<PoseSample>(&json).map_err(|e| err(e.to_string()))?);
+                poses.push(
+                    kestrel_recorder::decode::<PoseSample>(&json)
+                        .map_err(|e| err(e.to_string()))?,
+                );
             }
         }
         poses.sort_by_key(|p| p.receive_ns.max(p.header.stamp_ns));
@@ -151,10 +157,12 @@ impl PoseReplay {
             let get = |k: usize| -> Result<Option<f64>, ReplayError> {
                 match idx[k].and_then(|c| cells.get(c)) {
                     None => Ok(None),
-                    Some(s) => s
-                        .parse::<f64>()
-                        .map(Some)
-                        .map_err(|_| csv_err(line_no, format!("column {} = {s:?} is not a number", NAMES[k]))),
+                    Some(s) => s.parse::<f64>().map(Some).map_err(|_| {
+                        csv_err(
+                            line_no,
+                            format!("column {} = {s:?} is not a number", NAMES[k]),
+                        )
+                    }),
                 }
             };
             let mut v = [0.0f64; 8];
@@ -170,7 +178,10 @@ impl PoseReplay {
                 return Err(csv_err(line_no, "non-finite value".into()));
             }
             if v[0] < 0.0 || v[0] < last_t {
-                return Err(csv_err(line_no, format!("t_s = {} negative or decreasing", v[0])));
+                return Err(csv_err(
+                    line_no,
+                    format!("t_s = {} negative or decreasing", v[0]),
+                ));
             }
             last_t = v[0];
             let q = if has_q {
@@ -210,8 +221,10 @@ impl PoseReplay {
                 .into_iter()
                 .map(|p| ReplayPose {
                     offset_ns: publish(&p) - first,
-                    capture_minus_publish_ns: i64::try_from(i128::from(p.header.stamp_ns) - i128::from(publish(&p)))
-                        .unwrap_or(0),
+                    capture_minus_publish_ns: i64::try_from(
+                        i128::from(p.header.stamp_ns) - i128::from(publish(&p)),
+                    )
+                    .unwrap_or(0),
                     pose: p,
                 })
                 .collect(),
@@ -261,14 +274,17 @@ impl ReplayPlayer {
         p.header.source_seq = rp.pose.header.seq;
         p.header.seq = self.seq;
         p.receive_ns = due;
-        p.header.stamp_ns = u64::try_from(i128::from(due) + i128::from(rp.capture_minus_publish_ns))
-            .unwrap_or(0);
+        p.header.stamp_ns =
+            u64::try_from(i128::from(due) + i128::from(rp.capture_minus_publish_ns)).unwrap_or(0);
         Some(p)
     }
 
     /// When the next pose is due (caller's clock, ns); `None` when finished.
     pub fn next_due_ns(&self) -> Option<u64> {
-        self.replay.poses.get(self.next).map(|p| self.start_ns + p.offset_ns)
+        self.replay
+            .poses
+            .get(self.next)
+            .map(|p| self.start_ns + p.offset_ns)
     }
 
     /// Whether every pose has been released.

@@ -71,7 +71,8 @@ impl RateStats {
     /// Longest gap between two consecutive samples, including the gap still
     /// open at `now_ns`, ns (0 before the second sample).
     pub fn longest_gap_ns(&self, now_ns: u64) -> u64 {
-        self.longest_gap_ns.max(self.silent_for_ns(now_ns).unwrap_or(0))
+        self.longest_gap_ns
+            .max(self.silent_for_ns(now_ns).unwrap_or(0))
     }
 
     /// Time since the last sample at `now_ns`, ns; `None` before the first.

@@ -33,9 +33,9 @@ use std::net::{SocketAddr, UdpSocket};
 use kestrel_bus::msg::mode;
 use mavlink::MavlinkVersion;
 use mavlink::dialects::common::{
-    ATTITUDE_QUATERNION_DATA, COMMAND_ACK_DATA, HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA, MavAutopilot,
-    MavCmd, MavFrame, MavModeFlag, MavResult, MavSeverity, MavState, MavSysStatusSensor, MavType,
-    MavMessage, PositionTargetTypemask, STATUSTEXT_DATA, SYS_STATUS_DATA,
+    ATTITUDE_QUATERNION_DATA, COMMAND_ACK_DATA, HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA,
+    MavAutopilot, MavCmd, MavFrame, MavMessage, MavModeFlag, MavResult, MavSeverity, MavState,
+    MavSysStatusSensor, MavType, PositionTargetTypemask, STATUSTEXT_DATA, SYS_STATUS_DATA,
 };
 
 use crate::wire::{Reject, encode_frame, frame_len, parse_frame};
@@ -308,7 +308,11 @@ struct Periodic {
 impl Periodic {
     fn new(rate_hz: f64) -> Self {
         Self {
-            period_ns: if rate_hz > 0.0 { (1e9 / rate_hz).round() as u64 } else { 0 },
+            period_ns: if rate_hz > 0.0 {
+                (1e9 / rate_hz).round() as u64
+            } else {
+                0
+            },
             next_ns: 0,
         }
     }
@@ -535,7 +539,10 @@ impl Telemetry {
         accepted: &mut Vec<OperatorCommand>,
     ) {
         let parsed = parse_frame(&self.rx[off..len], |id| {
-            matches!(id, ID_SET_POSITION_TARGET_LOCAL_NED | ID_COMMAND_LONG | ID_HEARTBEAT)
+            matches!(
+                id,
+                ID_SET_POSITION_TARGET_LOCAL_NED | ID_COMMAND_LONG | ID_HEARTBEAT
+            )
         });
         let frame = match parsed {
             Ok((f, _)) => f,
@@ -598,7 +605,10 @@ impl Telemetry {
                         } else if d.param1 == 0.0 {
                             Ok(OperatorCommand::Disarm { force })
                         } else {
-                            Err((CommandReject::BadParam(d.param1), MavResult::MAV_RESULT_DENIED))
+                            Err((
+                                CommandReject::BadParam(d.param1),
+                                MavResult::MAV_RESULT_DENIED,
+                            ))
                         }
                     }
                     MavCmd::MAV_CMD_NAV_LAND => Ok(OperatorCommand::Land),

@@ -7,7 +7,7 @@
 //! (`MavMessage::parse`, which also handles MAVLink 2 trailing-zero truncation).
 
 use mavlink::dialects::common::MavMessage;
-use mavlink::{Message, MavlinkVersion};
+use mavlink::{MavlinkVersion, Message};
 
 /// Why a frame, packet or value was dropped. Each variant has its own counter.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -267,7 +267,10 @@ mod tests {
                 let mut b = bytes.clone();
                 b[i] ^= 1 << bit;
                 let r = parse_frame(&b, |_| true);
-                assert!(matches!(r, Err(Reject::BadCrc { .. })), "byte {i} bit {bit}: {r:?}");
+                assert!(
+                    matches!(r, Err(Reject::BadCrc { .. })),
+                    "byte {i} bit {bit}: {r:?}"
+                );
             }
         }
     }
@@ -282,7 +285,10 @@ mod tests {
         let mut buf = [0u8; 280];
         let mut b = encode_frame(&mut buf, MavlinkVersion::V2, hdr(), &msg).to_vec();
         b[2] = 0x80;
-        assert!(matches!(parse_frame(&b, |_| true), Err(Reject::ParseError(_))));
+        assert!(matches!(
+            parse_frame(&b, |_| true),
+            Err(Reject::ParseError(_))
+        ));
         let b = encode_frame(&mut buf, MavlinkVersion::V2, hdr(), &msg).to_vec();
         assert!(matches!(
             parse_frame(&b, |id| id != 0),

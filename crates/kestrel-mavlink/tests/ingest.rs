@@ -1,5 +1,5 @@
 //! Pose ingest with packets built by the `mavlink` crate itself.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::needless_update)]
 
 use std::net::{SocketAddr, UdpSocket};
 
@@ -94,7 +94,11 @@ fn enu_vision_position_estimate_is_converted() {
     assert_relative_eq!(yaw_of_quat(p.quaternion_wxyz), 0.0, epsilon = 1e-6);
     let nose = quat_rotate(p.quaternion_wxyz, [1.0, 0.0, 0.0]);
     assert_relative_eq!(nose[0], 1.0, epsilon = 1e-6);
-    assert_relative_eq!(quat_rotate(p.quaternion_wxyz, [0.0, 0.0, 1.0])[2], 1.0, epsilon = 1e-6);
+    assert_relative_eq!(
+        quat_rotate(p.quaternion_wxyz, [0.0, 0.0, 1.0])[2],
+        1.0,
+        epsilon = 1e-6
+    );
 }
 
 #[test]
@@ -117,19 +121,51 @@ fn odometry_uses_its_own_frame_and_covariance() {
         })
     };
     // Config says NED, but the message says ENU: the message wins.
-    let enu = frame(MavlinkVersion::V2, 1, 1, 0, &msg(MavFrame::MAV_FRAME_LOCAL_ENU));
+    let enu = frame(
+        MavlinkVersion::V2,
+        1,
+        1,
+        0,
+        &msg(MavFrame::MAV_FRAME_LOCAL_ENU),
+    );
     let p = decode_datagram(&cfg(), &enu, 1_000 * MS).unwrap();
     assert_eq!(p.position_m, [2.0, 1.0, -3.0]);
     assert_relative_eq!(p.position_std_m, 0.03, epsilon = 1e-6);
-    let ned = frame(MavlinkVersion::V2, 1, 1, 0, &msg(MavFrame::MAV_FRAME_LOCAL_NED));
-    assert_eq!(decode_datagram(&cfg(), &ned, 1_000 * MS).unwrap().position_m, [1.0, 2.0, 3.0]);
-    let global = frame(MavlinkVersion::V2, 1, 1, 0, &msg(MavFrame::MAV_FRAME_GLOBAL));
-    assert!(matches!(decode_datagram(&cfg(), &global, 1_000 * MS), Err(Reject::BadValues(_))));
+    let ned = frame(
+        MavlinkVersion::V2,
+        1,
+        1,
+        0,
+        &msg(MavFrame::MAV_FRAME_LOCAL_NED),
+    );
+    assert_eq!(
+        decode_datagram(&cfg(), &ned, 1_000 * MS)
+            .unwrap()
+            .position_m,
+        [1.0, 2.0, 3.0]
+    );
+    let global = frame(
+        MavlinkVersion::V2,
+        1,
+        1,
+        0,
+        &msg(MavFrame::MAV_FRAME_GLOBAL),
+    );
+    assert!(matches!(
+        decode_datagram(&cfg(), &global, 1_000 * MS),
+        Err(Reject::BadValues(_))
+    ));
 }
 
 #[test]
 fn hostile_packets_are_classified() {
-    let good = frame(MavlinkVersion::V2, 1, 1, 0, &mocap(1, [0.0; 3], [1.0, 0.0, 0.0, 0.0]));
+    let good = frame(
+        MavlinkVersion::V2,
+        1,
+        1,
+        0,
+        &mocap(1, [0.0; 3], [1.0, 0.0, 0.0, 0.0]),
+    );
     let now = 1_000 * MS;
     let c = cfg();
     assert!(decode_datagram(&c, &good, now).is_ok());
@@ -140,25 +176,76 @@ fn hostile_packets_are_classified() {
     let mut bad = good.clone();
     let n = bad.len();
     bad[n - 2] ^= 0x5A;
-    assert!(matches!(decode_datagram(&c, &bad, now), Err(Reject::BadCrc { .. })));
-    let other = frame(MavlinkVersion::V2, 2, 1, 0, &mocap(1, [0.0; 3], [1.0, 0.0, 0.0, 0.0]));
+    assert!(matches!(
+        decode_datagram(&c, &bad, now),
+        Err(Reject::BadCrc { .. })
+    ));
+    let other = frame(
+        MavlinkVersion::V2,
+        2,
+        1,
+        0,
+        &mocap(1, [0.0; 3], [1.0, 0.0, 0.0, 0.0]),
+    );
     assert_eq!(
         decode_datagram(&c, &other, now),
-        Err(Reject::UnknownSystem { system_id: 2, component_id: 1 })
+        Err(Reject::UnknownSystem {
+            system_id: 2,
+            component_id: 1
+        })
     );
     let mut c2 = cfg();
     c2.allowed_component_ids = vec![197];
-    assert!(matches!(decode_datagram(&c2, &good, now), Err(Reject::UnknownSystem { .. })));
-    let nan = frame(MavlinkVersion::V1, 1, 1, 0, &mocap(1, [f32::NAN, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]));
-    assert!(matches!(decode_datagram(&c, &nan, now), Err(Reject::BadValues(_))));
+    assert!(matches!(
+        decode_datagram(&c2, &good, now),
+        Err(Reject::UnknownSystem { .. })
+    ));
+    let nan = frame(
+        MavlinkVersion::V1,
+        1,
+        1,
+        0,
+        &mocap(1, [f32::NAN, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]),
+    );
+    assert!(matches!(
+        decode_datagram(&c, &nan, now),
+        Err(Reject::BadValues(_))
+    ));
     let zero_q = frame(MavlinkVersion::V2, 1, 1, 0, &mocap(1, [0.0; 3], [0.0; 4]));
-    assert!(matches!(decode_datagram(&c, &zero_q, now), Err(Reject::BadValues(_))));
-    let far = frame(MavlinkVersion::V2, 1, 1, 0, &mocap(1, [5000.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]));
-    assert!(matches!(decode_datagram(&c, &far, now), Err(Reject::BadValues(_))));
-    let hb = frame(MavlinkVersion::V2, 1, 1, 0, &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
-    assert_eq!(decode_datagram(&c, &hb, now), Err(Reject::UnsupportedMessage { msg_id: 0 }));
-    assert!(matches!(decode_datagram(&c, b"hello", now), Err(Reject::ParseError(_))));
-    assert!(matches!(decode_datagram(&c, &[], now), Err(Reject::Truncated { .. })));
+    assert!(matches!(
+        decode_datagram(&c, &zero_q, now),
+        Err(Reject::BadValues(_))
+    ));
+    let far = frame(
+        MavlinkVersion::V2,
+        1,
+        1,
+        0,
+        &mocap(1, [5000.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]),
+    );
+    assert!(matches!(
+        decode_datagram(&c, &far, now),
+        Err(Reject::BadValues(_))
+    ));
+    let hb = frame(
+        MavlinkVersion::V2,
+        1,
+        1,
+        0,
+        &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()),
+    );
+    assert_eq!(
+        decode_datagram(&c, &hb, now),
+        Err(Reject::UnsupportedMessage { msg_id: 0 })
+    );
+    assert!(matches!(
+        decode_datagram(&c, b"hello", now),
+        Err(Reject::ParseError(_))
+    ));
+    assert!(matches!(
+        decode_datagram(&c, &[], now),
+        Err(Reject::Truncated { .. })
+    ));
 }
 
 #[test]
@@ -170,8 +257,16 @@ fn timesync_offset_times_poses_and_stale_is_refused() {
     // Sender clock = local + 7 s. Pose captured locally at 9.95 s, received at 10 s.
     let offset = 7_000 * MS as i64;
     let t_us = (9_950 * MS + 7_000 * MS) / 1000;
-    let bytes = frame(MavlinkVersion::V2, 1, 1, 0, &mocap(t_us, [0.0; 3], [1.0, 0.0, 0.0, 0.0]));
-    let p = d.decode_datagram(&bytes, 10_000 * MS, Some(offset)).unwrap();
+    let bytes = frame(
+        MavlinkVersion::V2,
+        1,
+        1,
+        0,
+        &mocap(t_us, [0.0; 3], [1.0, 0.0, 0.0, 0.0]),
+    );
+    let p = d
+        .decode_datagram(&bytes, 10_000 * MS, Some(offset))
+        .unwrap();
     assert_eq!(p.header.stamp_ns, 9_950 * MS);
     // Without an offset the latency rule is the fallback.
     let p = d.decode_datagram(&bytes, 10_000 * MS, None).unwrap();
@@ -188,7 +283,11 @@ fn timesync_offset_times_poses_and_stale_is_refused() {
     ));
 }
 
-fn drain(ingest: &mut PoseIngest, now: u64, expect_datagrams: u64) -> Vec<kestrel_bus::msg::PoseSample> {
+fn drain(
+    ingest: &mut PoseIngest,
+    now: u64,
+    expect_datagrams: u64,
+) -> Vec<kestrel_bus::msg::PoseSample> {
     // Loopback delivery is asynchronous: poll until every datagram sent has
     // been read (bounded number of tries; the counters say how many arrived).
     let mut out = Vec::new();
@@ -215,21 +314,63 @@ fn socket_ingest_counts_each_reason_and_numbers_poses() {
         sent += 1;
     };
     for k in 0..10u8 {
-        send(&frame(MavlinkVersion::V2, 1, 1, k, &mocap(1000 + u64::from(k), [f32::from(k), 0.0, 0.0], q)));
+        send(&frame(
+            MavlinkVersion::V2,
+            1,
+            1,
+            k,
+            &mocap(1000 + u64::from(k), [f32::from(k), 0.0, 0.0], q),
+        ));
     }
     let good = frame(MavlinkVersion::V2, 1, 1, 0, &mocap(2000, [0.0; 3], q));
     send(&good[..good.len() - 3]);
     let mut bad = good.clone();
     bad[12] ^= 1;
     send(&bad);
-    send(&frame(MavlinkVersion::V2, 9, 1, 0, &mocap(2001, [0.0; 3], q)));
-    send(&frame(MavlinkVersion::V2, 1, 1, 0, &mocap(2002, [f32::INFINITY, 0.0, 0.0], q)));
-    send(&frame(MavlinkVersion::V2, 1, 1, 0, &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default())));
+    send(&frame(
+        MavlinkVersion::V2,
+        9,
+        1,
+        0,
+        &mocap(2001, [0.0; 3], q),
+    ));
+    send(&frame(
+        MavlinkVersion::V2,
+        1,
+        1,
+        0,
+        &mocap(2002, [f32::INFINITY, 0.0, 0.0], q),
+    ));
+    send(&frame(
+        MavlinkVersion::V2,
+        1,
+        1,
+        0,
+        &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()),
+    ));
     // Out of order (sender stamp older than the last accepted).
-    send(&frame(MavlinkVersion::V2, 1, 1, 0, &mocap(1005, [0.0; 3], q)));
+    send(&frame(
+        MavlinkVersion::V2,
+        1,
+        1,
+        0,
+        &mocap(1005, [0.0; 3], q),
+    ));
     // Two frames in one datagram: both counted.
-    let mut two = frame(MavlinkVersion::V1, 1, 1, 0, &mocap(3000, [1.0, 1.0, 1.0], q));
-    two.extend(frame(MavlinkVersion::V2, 1, 1, 1, &mocap(3001, [2.0, 2.0, 2.0], q)));
+    let mut two = frame(
+        MavlinkVersion::V1,
+        1,
+        1,
+        0,
+        &mocap(3000, [1.0, 1.0, 1.0], q),
+    );
+    two.extend(frame(
+        MavlinkVersion::V2,
+        1,
+        1,
+        1,
+        &mocap(3001, [2.0, 2.0, 2.0], q),
+    ));
     send(&two);
 
     let poses = drain(&mut ingest, 10_000 * MS, sent);
@@ -238,11 +379,21 @@ fn socket_ingest_counts_each_reason_and_numbers_poses() {
     assert_eq!(c.accepted, 12);
     assert_eq!(poses.len(), 12);
     assert_eq!(
-        (c.truncated, c.bad_crc, c.unknown_system, c.bad_values, c.unsupported_message, c.stale),
+        (
+            c.truncated,
+            c.bad_crc,
+            c.unknown_system,
+            c.bad_values,
+            c.unsupported_message,
+            c.stale
+        ),
         (1, 1, 1, 1, 1, 1)
     );
     assert_eq!(c.rejected_total(), 6);
-    assert_eq!(poses.iter().map(|p| p.header.seq).collect::<Vec<_>>(), (1..=12).collect::<Vec<_>>());
+    assert_eq!(
+        poses.iter().map(|p| p.header.seq).collect::<Vec<_>>(),
+        (1..=12).collect::<Vec<_>>()
+    );
     assert_eq!(poses[3].position_m[0], 3.0);
     assert_eq!(poses[11].position_m, [2.0, 2.0, 2.0]);
     assert!(ingest.poll(10_001 * MS).is_none());
@@ -257,7 +408,13 @@ fn flood_is_bounded_per_poll_and_rate_limited() {
     let to = ingest.local_addr();
     let tx = UdpSocket::bind(loopback()).unwrap();
     for k in 0..100u64 {
-        let b = frame(MavlinkVersion::V2, 1, 1, 0, &mocap(1 + k, [0.0; 3], [1.0, 0.0, 0.0, 0.0]));
+        let b = frame(
+            MavlinkVersion::V2,
+            1,
+            1,
+            0,
+            &mocap(1 + k, [0.0; 3], [1.0, 0.0, 0.0, 0.0]),
+        );
         tx.send_to(&b, to).unwrap();
     }
     // One poll never reads more than its bound.
@@ -282,13 +439,19 @@ fn ingest_answers_timesync_and_estimates_offset() {
     let mut ingest = PoseIngest::new(c).unwrap();
     let to = ingest.local_addr();
     let peer = UdpSocket::bind(loopback()).unwrap();
-    peer.set_read_timeout(Some(std::time::Duration::from_secs(5))).unwrap();
+    peer.set_read_timeout(Some(std::time::Duration::from_secs(5)))
+        .unwrap();
     let mut buf = [0u8; 512];
     let sender_offset: i64 = 3_000_000_000; // sender clock = local + 3 s
 
     // 1) The peer asks; Kestrel answers with its clock.
-    let ask = MavMessage::TIMESYNC(TIMESYNC_DATA { tc1: 0, ts1: 42, ..Default::default() });
-    peer.send_to(&frame(MavlinkVersion::V2, 1, 1, 0, &ask), to).unwrap();
+    let ask = MavMessage::TIMESYNC(TIMESYNC_DATA {
+        tc1: 0,
+        ts1: 42,
+        ..Default::default()
+    });
+    peer.send_to(&frame(MavlinkVersion::V2, 1, 1, 0, &ask), to)
+        .unwrap();
     // 2) Kestrel then asks the peer (it knows the peer's address now).
     let mut answers = Vec::new();
     while answers.len() < 2 {
@@ -310,7 +473,8 @@ fn ingest_answers_timesync_and_estimates_offset() {
         ts1: req_ts1,
         ..Default::default()
     });
-    peer.send_to(&frame(MavlinkVersion::V2, 1, 1, 1, &reply), to).unwrap();
+    peer.send_to(&frame(MavlinkVersion::V2, 1, 1, 1, &reply), to)
+        .unwrap();
     while ingest.counters().timesync_responses == 0 {
         ingest.poll(1_004 * MS);
     }
@@ -318,8 +482,17 @@ fn ingest_answers_timesync_and_estimates_offset() {
     assert_eq!(ingest.timesync().last_rtt_ns(), Some(4 * MS));
     // A pose captured locally at 1.010 s, received at 1.030 s.
     let t_us = ((1_010 * MS) as i64 + sender_offset) as u64 / 1000;
-    peer.send_to(&frame(MavlinkVersion::V2, 1, 1, 2, &mocap(t_us, [0.0; 3], [1.0, 0.0, 0.0, 0.0])), to)
-        .unwrap();
+    peer.send_to(
+        &frame(
+            MavlinkVersion::V2,
+            1,
+            1,
+            2,
+            &mocap(t_us, [0.0; 3], [1.0, 0.0, 0.0, 0.0]),
+        ),
+        to,
+    )
+    .unwrap();
     let mut got = None;
     while got.is_none() {
         got = ingest.poll(1_030 * MS);
@@ -336,7 +509,12 @@ fn config_validation_names_the_field() {
     assert!(e.contains("max_age_ms"), "{e}");
     let mut c = cfg();
     c.max_datagrams_per_poll = 0;
-    assert!(PoseIngest::new(c).unwrap_err().to_string().contains("max_datagrams_per_poll"));
+    assert!(
+        PoseIngest::new(c)
+            .unwrap_err()
+            .to_string()
+            .contains("max_datagrams_per_poll")
+    );
 }
 
 proptest! {
@@ -357,6 +535,84 @@ proptest! {
         let flip = (flip.min(good.len() - 1)).max(if v2 { 10 } else { 6 });
         let mut b = good.clone();
         b[flip] ^= 1 << bit;
-        prop_assert!(matches!(decode_datagram(&cfg(), &b, 1_000 * MS), Err(Reject::BadCrc { .. })));
+        let r = decode_datagram(&cfg(), &b, 1_000 * MS);
+        prop_assert!(matches!(r, Err(Reject::BadCrc { .. })), "{:?}", r);
+    }
+}
+
+#[cfg(feature = "signing")]
+#[test]
+fn signing_key_requires_valid_signatures() {
+    use kestrel_mavlink::SigningKey;
+    use kestrel_mavlink::mavlink::{MAVLinkV2MessageRaw, SigningConfig, SigningData};
+    let key = SigningKey::from_bytes(&[7u8; 32]).unwrap();
+    let mut c = cfg();
+    c.signing_key = Some(key.clone());
+    let mut ingest = PoseIngest::new(c).unwrap();
+    let to = ingest.local_addr();
+    let tx = UdpSocket::bind(loopback()).unwrap();
+    let signed = |k: [u8; 32], t_us: u64| {
+        let signer = SigningData::from_config(SigningConfig::new(k, 0, true, false));
+        let mut raw = MAVLinkV2MessageRaw::new();
+        let header = MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: 0,
+        };
+        raw.serialize_message_for_signing(
+            header,
+            &mocap(t_us, [1.0, 2.0, 3.0], [1.0, 0.0, 0.0, 0.0]),
+        );
+        signer.sign_message(&mut raw);
+        raw.raw_bytes().to_vec()
+    };
+    tx.send_to(
+        &frame(
+            MavlinkVersion::V2,
+            1,
+            1,
+            0,
+            &mocap(1, [0.0; 3], [1.0, 0.0, 0.0, 0.0]),
+        ),
+        to,
+    )
+    .unwrap();
+    tx.send_to(
+        &frame(
+            MavlinkVersion::V1,
+            1,
+            1,
+            0,
+            &mocap(2, [0.0; 3], [1.0, 0.0, 0.0, 0.0]),
+        ),
+        to,
+    )
+    .unwrap();
+    tx.send_to(&signed([8u8; 32], 3), to).unwrap();
+    tx.send_to(&signed(key.0, 4), to).unwrap();
+    let poses = drain(&mut ingest, 1_000 * MS, 4);
+    assert_eq!(ingest.counters().bad_signature, 3);
+    assert_eq!(poses.len(), 1);
+    assert_eq!(poses[0].position_m, [1.0, 2.0, 3.0]);
+}
+
+#[test]
+fn signing_key_file_formats() {
+    use kestrel_mavlink::SigningKey;
+    let dir = tempfile::tempdir().unwrap();
+    let hex = dir.path().join("k.hex");
+    std::fs::write(&hex, format!("{}\n", "0a".repeat(32))).unwrap();
+    assert_eq!(SigningKey::from_file(&hex).unwrap().0, [10u8; 32]);
+    let bad = dir.path().join("bad");
+    std::fs::write(&bad, "short").unwrap();
+    assert!(SigningKey::from_file(&bad).is_err());
+    #[cfg(not(feature = "signing"))]
+    {
+        let mut c = cfg();
+        c.signing_key = SigningKey::from_file(&hex).ok();
+        assert!(matches!(
+            PoseIngest::new(c),
+            Err(kestrel_mavlink::IngestError::SigningUnavailable)
+        ));
     }
 }

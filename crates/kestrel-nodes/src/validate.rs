@@ -203,8 +203,8 @@ impl PoseGate {
             }
             if stamp - t <= p.jump_reference_ns {
                 let d2: f64 = (0..3).map(|i| (x[i] - prev[i]).powi(2)).sum();
-                // Written so that a NaN distance can never pass.
-                if !(d2 <= p.max_jump_m * p.max_jump_m) {
+                // A NaN distance can never pass.
+                if d2.is_nan() || d2 > p.max_jump_m * p.max_jump_m {
                     return Some(PoseReject::Jump);
                 }
             }

@@ -40,6 +40,9 @@ pub const EPSILON_SEARCH_MAX_CONTINUOUS: f64 = 10.0;
 pub const EPSILON_TOL: f64 = 1e-4;
 /// Upper limit of the period/latency searches, s.
 pub const TIMING_SEARCH_MAX_S: f64 = 60.0;
+/// Upper limit of the camera latency search in camera periods (each period of latency adds a
+/// 3-state slot to the lifted system; this keeps it below ~450 states).
+pub const LATENCY_SEARCH_MAX_PERIODS: u64 = 128;
 
 /// Arguments of `kestrel certify`.
 #[derive(Debug, clap::Args)]
@@ -152,6 +155,10 @@ pub struct BoundSection {
     pub epsilon_star: f64,
     /// Configured ε < ε*.
     pub epsilon_below_bound: bool,
+    /// Whether some `Q = k I` satisfies both (52) and (53) for the configured initial state:
+    /// with `S(0) = k S₁(0)`, `V_max = k V₁` and `L(0)` independent of k, (52) needs
+    /// `k (V₁ − S₁(0)) > L(0)` and (53) `k V₁ < 4 l`, i.e. `L(0) < 4 l (1 − S₁(0)/V₁)`.
+    pub region_of_attraction_possible: bool,
 }
 
 /// Part 2 (JSON `hover`).
@@ -215,6 +222,11 @@ pub struct DeployedSection {
     pub max_camera_latency_ticks: Option<u64>,
     /// The same in s.
     pub max_camera_latency_s: Option<f64>,
+    /// The period/latency searches stopped at their limit (60 s, and 128 camera periods of
+    /// latency): the margins above are lower bounds when true.
+    pub max_guidance_period_at_search_limit: bool,
+    /// See `max_guidance_period_at_search_limit`.
+    pub max_camera_latency_at_search_limit: bool,
 }
 
 /// The whole report (JSON top level).
@@ -333,6 +345,9 @@ fn bound_section(cfg: &StackConfig) -> BoundSection {
     let q_identity = bound_for_q_scale(&inputs, 1.0).map(|r| bound_at_q(cfg, &inputs, &r));
     let q_optimal = optimise_q_scale(&inputs).map(|r| bound_at_q(cfg, &inputs, &r));
     let epsilon_star = q_optimal.as_ref().map_or(0.0, |b| b.epsilon_star);
+    let region_of_attraction_possible = q_identity.as_ref().is_some_and(|b| {
+        b.v_max > b.s0 && b.l0 < 4.0 * inputs.l * (1.0 - b.s0 / b.v_max)
+    });
     let mg = inputs.mass_kg * inputs.gravity_mps2;
     BoundSection {
         thrust_margin_n: inputs.thrust_margin_n,
@@ -348,6 +363,7 @@ fn bound_section(cfg: &StackConfig) -> BoundSection {
         q_optimal,
         epsilon_star,
         epsilon_below_bound: cfg.attitude.epsilon < epsilon_star,
+        region_of_attraction_possible,
     }
 }
 
@@ -415,6 +431,8 @@ fn deployed_section(cfg: &StackConfig, margins: bool) -> anyhow::Result<Deployed
         max_guidance_period_s: None,
         max_camera_latency_ticks: None,
         max_camera_latency_s: None,
+        max_guidance_period_at_search_limit: false,
+        max_camera_latency_at_search_limit: false,
     };
     if !margins || !out.stable {
         return Ok(out);
@@ -446,6 +464,7 @@ fn deployed_section(cfg: &StackConfig, margins: bool) -> anyhow::Result<Deployed
         is_stable(&DeployedLoop { timing, ..lp })
     };
     out.max_guidance_period_ticks = largest_stable_integer(with_period, guidance_period_ticks, cap);
+    out.max_guidance_period_at_search_limit = out.max_guidance_period_ticks == Some(cap);
     out.max_guidance_period_s = out.max_guidance_period_ticks.map(|p| p as f64 * t.step_s);
     let with_latency = |l: u64| {
         is_stable(&DeployedLoop {
@@ -456,7 +475,12 @@ fn deployed_section(cfg: &StackConfig, margins: bool) -> anyhow::Result<Deployed
             ..lp
         })
     };
-    out.max_camera_latency_ticks = largest_stable_integer(with_latency, t.camera_latency_ticks, cap);
+    let latency_cap = cap
+        .min(t.camera_period_ticks.saturating_mul(LATENCY_SEARCH_MAX_PERIODS))
+        .max(t.camera_latency_ticks);
+    out.max_camera_latency_ticks =
+        largest_stable_integer(with_latency, t.camera_latency_ticks, latency_cap);
+    out.max_camera_latency_at_search_limit = out.max_camera_latency_ticks == Some(latency_cap);
     out.max_camera_latency_s = out.max_camera_latency_ticks.map(|l| l as f64 * t.step_s);
     Ok(out)
 }
@@ -586,6 +610,15 @@ pub fn render_text(origin: &str, r: &CertifyReport) -> String {
             None => "the proof (77)-(81): c = sqrt(eta_max)/2".to_string(),
         }
     );
+    let _ = writeln!(
+        o,
+        "  region of attraction (52)-(53) for the configured initial state: {} for some Q = k I",
+        if b.region_of_attraction_possible {
+            "satisfiable"
+        } else {
+            "not satisfiable"
+        }
+    );
     bound_lines(&mut o, "Q = I", &b.q_identity);
     bound_lines(
         &mut o,
@@ -656,10 +689,12 @@ pub fn render_text(origin: &str, r: &CertifyReport) -> String {
         );
         let _ = writeln!(
             o,
-            "  largest stable guidance period: {} ticks ({}); largest stable camera latency: {} ticks ({})",
+            "  largest stable guidance period: {}{} ticks ({}); largest stable camera latency: {}{} ticks ({})",
+            if d.max_guidance_period_at_search_limit { ">= " } else { "" },
             d.max_guidance_period_ticks
                 .map_or("-".to_string(), |p| p.to_string()),
             opt_f(d.max_guidance_period_s, " s"),
+            if d.max_camera_latency_at_search_limit { ">= " } else { "" },
             d.max_camera_latency_ticks
                 .map_or("-".to_string(), |p| p.to_string()),
             opt_f(d.max_camera_latency_s, " s"),

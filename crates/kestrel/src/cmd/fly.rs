@@ -45,7 +45,7 @@ use std::fs::File;
 use std::io::{BufRead, BufReader, BufWriter, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, mpsc};
 use std::time::Duration;
 
 /// Arguments of `kestrel fly`.
@@ -268,17 +268,58 @@ struct Rec {
     applied: Subscriber<PositionSetpoint>,
     status: Subscriber<ProcessStatus>,
     acks: Vec<Subscriber<LockstepAck>>,
-    mcap: Option<FlightRecorder>,
+    log_tx: Option<mpsc::Sender<Vec<Logged>>>,
+    batch: Vec<Logged>,
     aligned: Option<AlignedRecorder>,
     newest_truth: Option<PlantTruth>,
     newest_setpoint: Option<AttitudeSetpoint>,
     chi_d: [f64; 3],
     statuses: HashMap<u32, ProcessStatus>,
-    mcap_error: Option<String>,
+}
+
+/// A sample on its way to the flight log (copied out of shared memory).
+#[derive(Debug, Clone)]
+enum Logged {
+    Truth(PlantTruth),
+    Imu(ImuSample),
+    Pose(PoseSample),
+    Setpoint(AttitudeSetpoint),
+    Command(ActuatorCommand),
+    Position(PositionSetpoint),
+    Status(Box<ProcessStatus>),
+    Ack(LockstepAck),
+}
+
+/// The flight-log writer thread: serialises (JSON) and writes MCAP chunks off
+/// the launcher's drain loop, so draining — and with it io's flow control in
+/// lockstep — never waits for serialisation. Returns the recorder's stats.
+fn spawn_writer(
+    mut w: FlightRecorder,
+    rx: mpsc::Receiver<Vec<Logged>>,
+) -> std::thread::JoinHandle<Result<kestrel_recorder::RecorderStats, String>> {
+    std::thread::spawn(move || {
+        for batch in rx {
+            for m in &batch {
+                let r = match m {
+                    Logged::Truth(x) => w.record(x),
+                    Logged::Imu(x) => w.record(x),
+                    Logged::Pose(x) => w.record(x),
+                    Logged::Setpoint(x) => w.record(x),
+                    Logged::Command(x) => w.record(x),
+                    Logged::Position(x) => w.record(x),
+                    Logged::Status(x) => w.record(x.as_ref()),
+                    Logged::Ack(x) => w.record(x),
+                };
+                r.map_err(|e| e.to_string())?;
+            }
+            w.poll_flush(now_ns()).map_err(|e| e.to_string())?;
+        }
+        w.finish().map_err(|e| e.to_string())
+    })
 }
 
 impl Rec {
-    fn open(bus: &Bus, cfg: &StackConfig, mcap: FlightRecorder) -> anyhow::Result<Self> {
+    fn open(bus: &Bus, cfg: &StackConfig, log_tx: mpsc::Sender<Vec<Logged>>) -> anyhow::Result<Self> {
         let mut acks = Vec::new();
         for r in ["vision", "guidance", "attitude"] {
             acks.push(
@@ -301,7 +342,8 @@ impl Rec {
                 .subscriber_on_with_buffer("applied", PositionSetpoint::QOS.max_buffer)?,
             status: bus.subscriber_with_buffer(ProcessStatus::QOS.max_buffer)?,
             acks,
-            mcap: Some(mcap),
+            log_tx: Some(log_tx),
+            batch: Vec::with_capacity(1024),
             aligned: Some(AlignedRecorder::new(
                 TrajectoryRecorder::for_config(cfg),
                 epoch,
@@ -310,16 +352,23 @@ impl Rec {
             newest_setpoint: None,
             chi_d: [sp.x, sp.y, sp.z],
             statuses: HashMap::new(),
-            mcap_error: None,
         })
     }
 
-    fn log<T: kestrel_recorder::Recordable>(&mut self, m: &T) {
-        if let Some(w) = self.mcap.as_mut()
-            && let Err(e) = w.record(m)
-            && self.mcap_error.is_none()
+    fn log(&mut self, m: Logged) {
+        self.batch.push(m);
+    }
+
+    /// Hand the samples drained so far to the writer thread.
+    fn send_batch(&mut self) {
+        if self.batch.is_empty() {
+            return;
+        }
+        let b = std::mem::replace(&mut self.batch, Vec::with_capacity(1024));
+        if let Some(tx) = &self.log_tx
+            && tx.send(b).is_err()
         {
-            self.mcap_error = Some(e.to_string());
+            self.log_tx = None; // the writer failed; its error is reported at the end
         }
     }
 
@@ -328,7 +377,7 @@ impl Rec {
     fn drain(&mut self) -> anyhow::Result<usize> {
         let mut n = 0;
         while let Some(t) = self.truth.receive()? {
-            self.log(&t);
+            self.log(Logged::Truth(t));
             if let Some(a) = self.aligned.as_mut() {
                 a.push_truth(&t);
             }
@@ -336,44 +385,58 @@ impl Rec {
             n += 1;
         }
         while let Some(m) = self.imu.receive()? {
-            self.log(&m);
+            self.log(Logged::Imu(m));
         }
         while let Some(m) = self.pose.receive()? {
-            self.log(&m);
+            self.log(Logged::Pose(m));
         }
         while let Some(m) = self.setpoint.receive()? {
-            self.log(&m);
+            self.log(Logged::Setpoint(m));
             if let Some(a) = self.aligned.as_mut() {
                 a.push_setpoint(&m);
             }
             self.newest_setpoint = Some(m);
         }
         while let Some(m) = self.command.receive()? {
-            self.log(&m);
+            self.log(Logged::Command(m));
             if let Some(a) = self.aligned.as_mut() {
                 a.push_command(&m);
             }
         }
         while let Some(m) = self.request.receive()? {
-            self.log(&m);
+            self.log(Logged::Position(m));
         }
         while let Some(m) = self.applied.receive()? {
-            self.log(&m);
+            self.log(Logged::Position(m));
             if let Some(a) = self.aligned.as_mut() {
                 a.push_position_setpoint(&m);
             }
             self.chi_d = m.position_m;
         }
         while let Some(m) = self.status.receive()? {
-            self.log(&m);
+            self.log(Logged::Status(Box::new(m)));
             self.statuses.insert(m.process, m);
         }
         for i in 0..self.acks.len() {
             while let Some(m) = self.acks[i].receive()? {
-                self.log(&m);
+                self.log(Logged::Ack(m));
             }
         }
+        self.send_batch();
         Ok(n)
+    }
+
+    /// Samples the recorder lost to full queues, summed over its topics.
+    fn lost(&self) -> u64 {
+        self.truth.lost_samples()
+            + self.imu.lost_samples()
+            + self.pose.lost_samples()
+            + self.setpoint.lost_samples()
+            + self.command.lost_samples()
+            + self.request.lost_samples()
+            + self.applied.lost_samples()
+            + self.status.lost_samples()
+            + self.acks.iter().map(Subscriber::lost_samples).sum::<u64>()
     }
 
     fn error_norm(&self) -> Option<f64> {
@@ -451,7 +514,9 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
     // After Bus::open: iceoryx2 installs its own handler first (see kestrel-rt).
     let shutdown = kestrel_rt::ShutdownFlag::install()?;
     let mcap = FlightRecorder::create(run_dir.flight_mcap(), RecorderOptions::default())?;
-    let mut rec = Rec::open(&bus, &cfg, mcap)?;
+    let (log_tx, log_rx) = mpsc::channel();
+    let writer = spawn_writer(mcap, log_rx);
+    let mut rec = Rec::open(&bus, &cfg, log_tx)?;
     let mut rec_ack: Publisher<LockstepAck> = bus.publisher_on("recorder")?;
     let mut my_status: Publisher<ProcessStatus> = bus.publisher()?;
     let mut announce = |now: u64, m: u32| {
@@ -512,6 +577,7 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
     let mut reports: HashMap<u32, ProcessReport> = HashMap::new();
     let started = now_ns();
     let mut release_wall: Option<u64> = None;
+    let mut flight_end_wall: Option<u64> = None;
     loop {
         let drained = rec.drain()?;
         if let Some(a) = rec.aligned.as_mut() {
@@ -572,6 +638,7 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
             break;
         }
         if flight_t.is_some_and(|t| t >= end_ns) {
+            flight_end_wall = Some(now);
             break;
         }
         if shutdown.is_set() {
@@ -595,9 +662,6 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
                 println!("  {line}");
             }
             next_progress = now + progress_period;
-        }
-        if let Some(w) = rec.mcap.as_mut() {
-            w.poll_flush(now)?;
         }
         std::thread::sleep(Duration::from_millis(if lockstep { 1 } else { 5 }));
     }
@@ -676,10 +740,18 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
     let procs_json = run_dir.path().join("processes.json");
     std::fs::write(&procs_json, serde_json::to_string_pretty(&rows)?)
         .with_context(|| format!("cannot write {}", procs_json.display()))?;
-    let mcap_stats = rec.mcap.take().map(|w| w.finish()).transpose()?;
-    if let Some(e) = &rec.mcap_error {
-        tracing::warn!("flight log: {e}");
-    }
+    rec.log_tx = None; // closes the channel: the writer finishes the file
+    let mcap_stats = match writer.join() {
+        Ok(Ok(st)) => Some(st),
+        Ok(Err(e)) => {
+            eprintln!("warning: flight log {}: {e}", run_dir.flight_mcap().display());
+            None
+        }
+        Err(_) => {
+            eprintln!("warning: the flight-log writer thread panicked");
+            None
+        }
+    };
     let figures = if args.no_plot || traj.rows().is_empty() {
         Vec::new()
     } else {
@@ -694,14 +766,20 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
 
     // 7. Report.
     let s = traj.summary();
-    let wall_s = release_wall.map_or(0.0, |r| (now_ns().saturating_sub(r)) as f64 * 1e-9);
+    let total_s = (now_ns() - started) as f64 * 1e-9;
+    let flight_s = match (release_wall, flight_end_wall) {
+        (Some(a), Some(b)) => Some((b - a) as f64 * 1e-9),
+        _ => None,
+    };
     println!(
-        "  flew {:.3} s of simulated time{}",
+        "  flew {:.3} s of simulated time{} ({total_s:.2} s wall for the whole command)",
         s.duration_s,
-        if lockstep && wall_s > 0.0 {
-            format!(" ({:.1}x real time incl. shutdown)", s.duration_s / wall_s)
-        } else {
-            String::new()
+        match flight_s {
+            Some(f) if f > 0.0 => format!(
+                " in {f:.3} s wall: {:.1}x real time",
+                s.duration_s / f
+            ),
+            _ => String::new(),
         }
     );
     println!(
@@ -730,11 +808,13 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
             None => "did not settle below 0.1 m".to_string(),
         }
     );
+    let lost = rec.lost();
     if let Some(st) = &mcap_stats {
         println!(
-            "  flight log {} ({} messages)",
+            "  flight log {} ({} messages, {} lost by the recorder)",
             run_dir.flight_mcap().display(),
-            st.total_messages
+            st.total_messages,
+            lost
         );
     }
     println!(

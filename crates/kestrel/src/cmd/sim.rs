@@ -21,6 +21,12 @@ pub struct SimArgs {
     /// Override scenario.duration_s (simulated seconds).
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub duration_s: Option<f64>,
+    /// Fly even if `kestrel certify` finds the loop unstable as deployed (for experiments).
+    #[arg(long)]
+    pub allow_unstable: bool,
+    /// Do not draw Figures 2-4 into DIR at the end (`kestrel plot`).
+    #[arg(long)]
+    pub no_plot: bool,
 }
 
 /// Run `kestrel sim`.
@@ -37,6 +43,8 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
             error,
         })?;
     }
+    crate::certify::gate(&cfg, args.allow_unstable)
+        .with_context(|| format!("{origin}: refused by the stability check"))?;
     tracing::info!(config = %origin, "starting simulation");
     let wall = Instant::now();
     let (result, rec) = kestrel_nodes::sim::run_recorded(&cfg).map_err(|e| match e {
@@ -105,5 +113,9 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
         rec.rows().len(),
         json_path.display()
     );
+    if !args.no_plot {
+        let figures = crate::plot::render(&args.out, None)?;
+        println!("  wrote {} figures (Figures 2-4, PNG and SVG)", figures.len());
+    }
     Ok(())
 }

@@ -88,6 +88,7 @@ fn lockstep(ctx: &mut Ctx, mut node: AttitudeNode, p: &mut Ports) -> anyhow::Res
                 reserved: 0,
             })?;
             ctx.status.loops += 1;
+            ctx.status.poll(now_ns());
             ctx.status.missed = p.imu.lost_samples();
         }
     }

@@ -121,6 +121,7 @@ fn lockstep(ctx: &mut Ctx, mut node: GuidanceNode, p: &mut Ports) -> anyhow::Res
                 reserved: 0,
             })?;
             ctx.status.loops += 1;
+            ctx.status.poll(now_ns());
             ctx.status.missed = p.pose.lost_samples();
         }
     }

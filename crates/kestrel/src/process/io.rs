@@ -108,8 +108,10 @@ fn lockstep<B: IoBackend>(ctx: &mut Ctx, mut io: B, p: &mut Ports) -> anyhow::Re
     }
     ctx.status.mode = mode::NORMAL;
     let n = ctx.cfg.duration_ticks();
-    // The recorder reads the fast topics with their deepest queue.
-    let ahead = (PlantTruth::QOS.max_buffer / 2) as u64;
+    // The recorder reads every topic with its deepest queue; the shallowest
+    // of those (the slow topics, which run at up to the plant rate in the
+    // paper configuration) bounds how far io may run ahead of it.
+    let ahead = (recorder_min_buffer() / 2).max(1) as u64;
     let mut rec_next: u64 = 0; // ticks the recorder has drained (newest + 1)
     tracing::info!(ticks = n, "lockstep flight starts");
     for k in 0..n {
@@ -149,13 +151,31 @@ fn lockstep<B: IoBackend>(ctx: &mut Ctx, mut io: B, p: &mut Ports) -> anyhow::Re
         let st = &mut ctx.status;
         st.loops += 1;
         st.rate_events += 1;
-        st.worst_latency_ns = st.worst_latency_ns.max(now_ns().saturating_sub(t0));
+        let now = now_ns();
+        st.worst_latency_ns = st.worst_latency_ns.max(now.saturating_sub(t0));
         st.missed = p.cmd.lost_samples();
+        st.poll(now);
     }
     let (truth, _) = io.sense();
     p.truth.publish(&truth)?;
     tracing::info!(ticks = n, "lockstep flight done; idle until stopped");
     idle(ctx)
+}
+
+/// The shallowest queue the launcher's recorder uses (it subscribes to every
+/// topic with `T::QOS.max_buffer`), samples.
+pub fn recorder_min_buffer() -> usize {
+    [
+        PlantTruth::QOS.max_buffer,
+        ImuSample::QOS.max_buffer,
+        ActuatorCommand::QOS.max_buffer,
+        kestrel_bus::msg::PoseSample::QOS.max_buffer,
+        kestrel_bus::msg::AttitudeSetpoint::QOS.max_buffer,
+        LockstepAck::QOS.max_buffer,
+    ]
+    .into_iter()
+    .min()
+    .unwrap_or(1)
 }
 
 /// After the last tick: publish status until stopped.

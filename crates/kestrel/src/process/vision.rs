@@ -68,6 +68,7 @@ fn lockstep<S: PoseSource>(
                 reserved: 0,
             })?;
             ctx.status.loops += 1;
+            ctx.status.poll(now_ns());
         }
         ctx.status.missed = truth.lost_samples();
     }

@@ -1,0 +1,512 @@
+//! Tests against real peers: pymavlink scripts in the repo's tests/mavlink/
+//! (skipped with a message when `python3 -c "import pymavlink"` fails), and a
+//! Rust GCS socket for telemetry.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::needless_update)]
+
+use std::net::{SocketAddr, UdpSocket};
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::Instant;
+
+use approx::assert_relative_eq;
+use kestrel_bus::msg::PoseSample;
+use kestrel_mavlink::frames::{position_to_kestrel, quat_from_euler_zyx, quaternion_to_kestrel};
+use kestrel_mavlink::mavlink::MavlinkVersion;
+use kestrel_mavlink::mavlink::dialects::common::{
+    COMMAND_LONG_DATA, MavCmd, MavFrame, MavMessage, MavResult, PositionTargetTypemask,
+    SET_POSITION_TARGET_LOCAL_NED_DATA,
+};
+use kestrel_mavlink::{
+    CommandDecision, Frame, OperatorCommand, PoseIngest, PoseIngestConfig, Severity, Telemetry,
+    TelemetryConfig, TelemetryInput, TimeSource, WorldFrame,
+};
+
+fn script(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/mavlink")
+        .join(name)
+}
+
+fn have_pymavlink() -> bool {
+    let ok = Command::new("python3")
+        .args(["-c", "import pymavlink"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !ok {
+        eprintln!("SKIPPED: pymavlink not importable (pip install pymavlink; CI installs it)");
+    }
+    ok
+}
+
+fn loopback() -> SocketAddr {
+    "127.0.0.1:0".parse().unwrap()
+}
+
+fn now_ns(t0: Instant) -> u64 {
+    1_000_000_000 + t0.elapsed().as_nanos() as u64
+}
+
+/// Run send_mocap.py against a fresh ingest, collect every pose.
+fn run_sender(
+    mut cfg: PoseIngestConfig,
+    args: &[&str],
+) -> (PoseIngest, Vec<PoseSample>, serde_json::Value) {
+    cfg.bind = loopback();
+    let mut ingest = PoseIngest::new(cfg).unwrap();
+    let port = ingest.local_addr().port().to_string();
+    let mut child = Command::new("python3")
+        .arg(script("send_mocap.py"))
+        .args(["--port", &port])
+        .args(args)
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    let mut poses = Vec::new();
+    loop {
+        ingest.poll_each(now_ns(t0), |p| poses.push(p));
+        if child.try_wait().unwrap().is_some() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "send_mocap.py failed");
+    let summary: serde_json::Value =
+        serde_json::from_slice(out.stdout.trim_ascii()).expect("summary JSON");
+    // Drain what is still queued in the socket.
+    let expect = summary["sent"].as_u64().unwrap() + summary["hostile"].as_u64().unwrap();
+    for _ in 0..10_000 {
+        if ingest.counters().accepted + ingest.counters().rejected_total() >= expect {
+            break;
+        }
+        ingest.poll_each(now_ns(t0), |p| poses.push(p));
+        std::thread::yield_now();
+    }
+    (ingest, poses, summary)
+}
+
+fn expected(k: usize, world: WorldFrame) -> ([f64; 3], [f64; 4]) {
+    let kf = k as f64;
+    let p = [1.0 + 0.01 * kf, 2.0 - 0.02 * kf, -3.0];
+    let q = quat_from_euler_zyx(0.0, 0.0, 0.01 * kf);
+    let body = match world {
+        WorldFrame::Ned => kestrel_mavlink::BodyFrame::Frd,
+        WorldFrame::Enu => kestrel_mavlink::BodyFrame::Flu,
+    };
+    (
+        position_to_kestrel(p, world),
+        quaternion_to_kestrel(q, world, body),
+    )
+}
+
+fn check_poses(poses: &[PoseSample], n: usize, world: WorldFrame) {
+    assert_eq!(poses.len(), n);
+    for (k, p) in poses.iter().enumerate() {
+        let (pos, q) = expected(k, world);
+        for (a, b) in p.position_m.iter().zip(pos) {
+            assert_relative_eq!(*a, b, epsilon = 1e-5);
+        }
+        let dot: f64 = (0..4).map(|i| p.quaternion_wxyz[i] * q[i]).sum();
+        assert_relative_eq!(dot.abs(), 1.0, epsilon = 1e-6);
+        assert_eq!(p.header.seq, k as u64 + 1);
+        assert!(p.header.stamp_ns <= p.receive_ns);
+    }
+}
+
+#[test]
+fn pymavlink_mocap_v2_ned_with_hostile_packets() {
+    if !have_pymavlink() {
+        return;
+    }
+    let mut cfg = PoseIngestConfig::new(loopback());
+    cfg.allowed_system_ids = vec![1];
+    cfg.latency_ms = 5.0;
+    let (ingest, poses, _) = run_sender(
+        cfg,
+        &[
+            "--rate",
+            "100",
+            "--count",
+            "50",
+            "--msg",
+            "att_pos_mocap",
+            "--hostile",
+        ],
+    );
+    check_poses(&poses, 50, WorldFrame::Ned);
+    let c = ingest.counters();
+    assert_eq!(c.accepted, 50);
+    assert_eq!(
+        (
+            c.truncated,
+            c.bad_crc,
+            c.unknown_system,
+            c.bad_values,
+            c.unsupported_message
+        ),
+        (1, 1, 1, 1, 1)
+    );
+    for p in &poses {
+        assert_eq!(p.receive_ns - p.header.stamp_ns, 5_000_000);
+    }
+}
+
+#[test]
+fn pymavlink_vision_estimate_v1_enu() {
+    if !have_pymavlink() {
+        return;
+    }
+    let mut cfg = PoseIngestConfig::new(loopback());
+    cfg.frame = Frame::Enu;
+    let (_ingest, poses, _) = run_sender(
+        cfg,
+        &[
+            "--rate",
+            "200",
+            "--count",
+            "40",
+            "--msg",
+            "vision_position_estimate",
+            "--mavlink",
+            "1",
+            "--frame",
+            "enu",
+        ],
+    );
+    check_poses(&poses, 40, WorldFrame::Enu);
+    // Spot check of the documented mapping: ENU (x0, y0, z0) = (1, 2, -3) → (2, 1, 3).
+    assert_relative_eq!(poses[0].position_m[0], 2.0, epsilon = 1e-6);
+    assert_relative_eq!(poses[0].position_m[1], 1.0, epsilon = 1e-6);
+    assert_relative_eq!(poses[0].position_m[2], 3.0, epsilon = 1e-6);
+}
+
+#[test]
+fn pymavlink_odometry_enu_with_timesync() {
+    if !have_pymavlink() {
+        return;
+    }
+    let mut cfg = PoseIngestConfig::new(loopback());
+    cfg.time_source = TimeSource::Timesync;
+    cfg.timesync_period_ms = 50.0;
+    cfg.max_age_ms = 2000.0;
+    let (ingest, poses, summary) = run_sender(
+        cfg,
+        &[
+            "--rate",
+            "100",
+            "--count",
+            "30",
+            "--msg",
+            "odometry",
+            "--frame",
+            "enu",
+            "--timesync",
+        ],
+    );
+    assert!(summary["timesync_answered"].as_u64().unwrap() >= 1);
+    assert!(ingest.counters().timesync_responses >= 1);
+    assert!(ingest.timesync().offset_ns().is_some());
+    check_poses(&poses, 30, WorldFrame::Enu);
+    for p in &poses {
+        assert_relative_eq!(p.position_std_m, 0.02, epsilon = 1e-6);
+    }
+    // Poses after the first answer are timed by TIMESYNC, not by the fallback.
+    assert!(ingest.counters().timesync_fallback < 30);
+}
+
+fn telemetry_input() -> TelemetryInput {
+    TelemetryInput {
+        position_m: [1.0, 2.0, -3.0],
+        velocity_mps: [0.5, 0.0, -0.25],
+        quaternion_wxyz: quat_from_euler_zyx(0.0, 0.0, 0.5),
+        angular_rate_rps: [0.01, 0.02, 0.03],
+        armed: true,
+        mode: kestrel_bus::msg::mode::NORMAL,
+        vision_ok: true,
+    }
+}
+
+/// Operator policy for the tests: setpoints inside |x|,|y| ≤ 10 and land are
+/// accepted; arming is denied.
+fn policy(cmd: &OperatorCommand) -> CommandDecision {
+    match cmd {
+        OperatorCommand::SetPosition { position_m, .. }
+            if position_m[0].abs() <= 10.0 && position_m[1].abs() <= 10.0 =>
+        {
+            CommandDecision::Accept
+        }
+        OperatorCommand::SetPosition { .. } => {
+            CommandDecision::Deny("outside flight volume".into())
+        }
+        OperatorCommand::Land => CommandDecision::Accept,
+        _ => CommandDecision::Deny("arming from GCS disabled in test".into()),
+    }
+}
+
+#[test]
+fn pymavlink_gcs_sees_vehicle_and_commands_are_acked() {
+    if !have_pymavlink() {
+        return;
+    }
+    // Reserve a free port for the GCS, then let the script bind it.
+    let gcs_port = UdpSocket::bind(loopback())
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let target: SocketAddr = format!("127.0.0.1:{gcs_port}").parse().unwrap();
+    let mut cfg = TelemetryConfig::new(target, loopback());
+    cfg.rates.heartbeat_hz = 10.0;
+    let mut tel = Telemetry::new(cfg).unwrap();
+    let mut child = Command::new("python3")
+        .arg(script("gcs.py"))
+        .args([
+            "--port",
+            &gcs_port.to_string(),
+            "--x",
+            "1.5",
+            "--y",
+            "-2",
+            "--z",
+            "-1.25",
+            "--yaw",
+            "0.5",
+        ])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    let input = telemetry_input();
+    let mut accepted = Vec::new();
+    loop {
+        let now = now_ns(t0);
+        tel.update(now, &input);
+        accepted.extend(tel.poll_commands(now, policy));
+        if child.try_wait().unwrap().is_some() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    let out = child.wait_with_output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "gcs.py failed: {text}");
+    let v: serde_json::Value = serde_json::from_str(text.trim()).unwrap();
+    // GCS side: the vehicle as QGC/MAVProxy would see it.
+    let hb = &v["heartbeat"];
+    assert_eq!(hb["type"], 2); // MAV_TYPE_QUADROTOR
+    assert_eq!(hb["base_mode"].as_u64().unwrap() & 128, 128); // armed
+    assert_eq!(hb["custom_mode"], kestrel_bus::msg::mode::NORMAL);
+    assert_eq!(hb["mavlink2"], true);
+    let pos: Vec<f64> = serde_json::from_value(v["position"].clone()).unwrap();
+    for (a, b) in pos.iter().zip([1.0, 2.0, -3.0, 0.5, 0.0, -0.25]) {
+        assert_relative_eq!(*a, b, epsilon = 1e-6);
+    }
+    let att: Vec<f64> = serde_json::from_value(v["attitude"].clone()).unwrap();
+    for (a, b) in att.iter().zip(input.quaternion_wxyz) {
+        assert_relative_eq!(*a, b, epsilon = 1e-6);
+    }
+    let acks: Vec<(u64, u64)> = v["acks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| {
+            (
+                a["command"].as_u64().unwrap(),
+                a["result"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        acks,
+        vec![
+            (
+                MavCmd::MAV_CMD_NAV_LAND as u64,
+                MavResult::MAV_RESULT_ACCEPTED as u64
+            ),
+            (
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM as u64,
+                MavResult::MAV_RESULT_DENIED as u64
+            ),
+            (
+                MavCmd::MAV_CMD_DO_SET_SERVO as u64,
+                MavResult::MAV_RESULT_UNSUPPORTED as u64
+            ),
+        ]
+    );
+    let texts: Vec<String> = v["statustext"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["text"].as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(texts.len(), 3, "{texts:?}");
+    assert!(texts[0].contains("type_mask"), "{texts:?}");
+    // Vehicle side: the setpoint and the land, in Kestrel's frame.
+    assert_eq!(accepted.len(), 2, "{accepted:?}");
+    match accepted[0] {
+        OperatorCommand::SetPosition {
+            position_m,
+            yaw_rad,
+        } => {
+            assert_eq!(position_m, [1.5, -2.0, -1.25]);
+            assert_relative_eq!(yaw_rad.unwrap(), 0.5, epsilon = 1e-6);
+        }
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(accepted[1], OperatorCommand::Land);
+    assert_eq!(tel.counters().rejected, 3);
+}
+
+fn frame(sys: u8, msg: &MavMessage) -> Vec<u8> {
+    let mut buf = [0u8; 280];
+    kestrel_mavlink::wire::encode_frame(
+        &mut buf,
+        MavlinkVersion::V2,
+        kestrel_mavlink::mavlink::MavHeader {
+            system_id: u32::from(sys),
+            component_id: 190,
+            sequence: 0,
+        },
+        msg,
+    )
+    .to_vec()
+}
+
+fn recv_all(sock: &UdpSocket) -> Vec<MavMessage> {
+    let mut out = Vec::new();
+    let mut buf = [0u8; 2048];
+    while let Ok((n, _)) = sock.recv_from(&mut buf) {
+        let (f, _) = kestrel_mavlink::wire::parse_frame(&buf[..n], |_| true).unwrap();
+        out.push(f.message);
+    }
+    out
+}
+
+#[test]
+fn telemetry_rates_events_and_command_filtering() {
+    let gcs = UdpSocket::bind(loopback()).unwrap();
+    let mut cfg = TelemetryConfig::new(gcs.local_addr().unwrap(), loopback());
+    cfg.rates.heartbeat_hz = 1.0;
+    cfg.rates.attitude_hz = 10.0;
+    cfg.rates.position_hz = 5.0;
+    cfg.rates.sys_status_hz = 0.0;
+    cfg.allowed_gcs_system_ids = vec![255];
+    let mut tel = Telemetry::new(cfg).unwrap();
+    let input = telemetry_input();
+    // 2 s of simulated time at 100 Hz: 2 heartbeats, 20 attitude, 10 position.
+    assert!(tel.push_event(
+        Severity::Critical,
+        "FAILSAFE vision lost: pose silent for 250 ms and more text"
+    ));
+    for k in 0..200u64 {
+        tel.update(k * 10_000_000, &input);
+    }
+    let c = *tel.counters();
+    assert_eq!(
+        (
+            c.heartbeats_sent,
+            c.attitude_sent,
+            c.position_sent,
+            c.sys_status_sent
+        ),
+        (2, 20, 10, 0)
+    );
+    assert_eq!(c.statustext_sent, 1);
+    gcs.set_read_timeout(Some(std::time::Duration::from_millis(200)))
+        .unwrap();
+    let msgs = recv_all(&gcs);
+    let texts: Vec<String> = msgs
+        .iter()
+        .filter_map(|m| match m {
+            MavMessage::STATUSTEXT(s) => Some(s.text.to_str().unwrap().to_string()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        texts,
+        vec!["FAILSAFE vision lost: pose silent for 250 ms and m".to_string()]
+    );
+    assert_eq!(msgs.len(), 33);
+
+    // Commands: wrong GCS id dropped, wrong target ignored, bad frame refused,
+    // setpoint outside the volume denied, good one accepted.
+    let to = tel.local_addr();
+    let sp = |x: f32, mask: PositionTargetTypemask, target: u8| {
+        MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+            x,
+            y: 0.0,
+            z: -1.0,
+            type_mask: mask,
+            target_system: target,
+            target_component: 1,
+            coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+            ..Default::default()
+        })
+    };
+    use PositionTargetTypemask as M;
+    let pos_only = M::POSITION_TARGET_TYPEMASK_VX_IGNORE
+        | M::POSITION_TARGET_TYPEMASK_VY_IGNORE
+        | M::POSITION_TARGET_TYPEMASK_VZ_IGNORE
+        | M::POSITION_TARGET_TYPEMASK_AX_IGNORE
+        | M::POSITION_TARGET_TYPEMASK_AY_IGNORE
+        | M::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+        | M::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+        | M::POSITION_TARGET_TYPEMASK_YAW_IGNORE;
+    gcs.send_to(&frame(255, &sp(1.0, pos_only, 1)), to).unwrap();
+    gcs.send_to(&frame(254, &sp(2.0, pos_only, 1)), to).unwrap();
+    gcs.send_to(&frame(255, &sp(3.0, pos_only, 7)), to).unwrap();
+    gcs.send_to(&frame(255, &sp(50.0, pos_only, 1)), to)
+        .unwrap();
+    gcs.send_to(&frame(255, &sp(f32::NAN, pos_only, 1)), to)
+        .unwrap();
+    let mut bad = frame(255, &sp(4.0, pos_only, 1));
+    let n = bad.len();
+    bad[n - 1] ^= 0xFF;
+    gcs.send_to(&bad, to).unwrap();
+    let disarm = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        param1: 0.0,
+        param2: 21196.0,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    });
+    gcs.send_to(&frame(255, &disarm), to).unwrap();
+    let mut accepted = Vec::new();
+    for _ in 0..10_000 {
+        accepted.extend(tel.poll_commands(0, |c| match c {
+            OperatorCommand::Disarm { .. } => CommandDecision::Accept,
+            other => policy(other),
+        }));
+        if tel.counters().datagrams >= 7 {
+            break;
+        }
+        std::thread::yield_now();
+    }
+    assert_eq!(
+        accepted,
+        vec![
+            OperatorCommand::SetPosition {
+                position_m: [1.0, 0.0, -1.0],
+                yaw_rad: None
+            },
+            OperatorCommand::Disarm { force: true },
+        ]
+    );
+    let c = *tel.counters();
+    assert_eq!(
+        (c.bad_frames, c.ignored, c.rejected, c.accepted, c.acks_sent),
+        (2, 1, 2, 2, 1)
+    );
+    let acks: Vec<MavResult> = recv_all(&gcs)
+        .into_iter()
+        .filter_map(|m| match m {
+            MavMessage::COMMAND_ACK(a) => Some(a.result),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(acks, vec![MavResult::MAV_RESULT_ACCEPTED]);
+}

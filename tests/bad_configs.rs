@@ -1,0 +1,112 @@
+//! Every tests/bad_configs/*.toml (one mistake each, first line
+//! `# expect: <dotted.field>`) is refused: by `kestrel_config::load` with an
+//! error naming that field, and by the built `kestrel` binary with exit code
+//! 2, the field in stderr and nothing started or written.
+//!
+//! To check another command (e.g. `kestrel fly`), add an entry to [`COMMANDS`].
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// A `kestrel` subcommand to run on each bad config: name, and its argument
+/// list from (config path, output dir).
+type ArgsFn = fn(&Path, &Path) -> Vec<std::ffi::OsString>;
+
+const COMMANDS: &[(&str, ArgsFn)] = &[("sim", |config, out| {
+    vec![
+        "sim".into(),
+        "--config".into(),
+        config.into(),
+        "--out".into(),
+        out.into(),
+    ]
+})];
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// target/<profile>/kestrel, next to this test's target/<profile>/deps/ directory.
+fn kestrel_bin() -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let profile_dir = exe.parent().and_then(Path::parent).unwrap();
+    let bin = profile_dir.join(format!("kestrel{}", std::env::consts::EXE_SUFFIX));
+    assert!(
+        bin.exists(),
+        "{} not found: build it first (`cargo build -p kestrel`)",
+        bin.display()
+    );
+    bin
+}
+
+/// (path, expected field) of every bad config, sorted.
+fn bad_configs() -> Vec<(PathBuf, String)> {
+    let dir = repo().join("tests/bad_configs");
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().and_then(|e| e.to_str()) != Some("toml") {
+            continue;
+        }
+        let text = std::fs::read_to_string(&path).unwrap();
+        let first = text.lines().next().unwrap_or("");
+        let field = first
+            .strip_prefix("# expect:")
+            .unwrap_or_else(|| panic!("{}: first line must be `# expect: <field>`", path.display()))
+            .trim()
+            .to_string();
+        assert!(!field.is_empty(), "{}", path.display());
+        out.push((path, field));
+    }
+    out.sort();
+    assert!(out.len() >= 12, "only {} bad configs", out.len());
+    out
+}
+
+#[test]
+fn each_bad_config_is_refused_naming_its_field() {
+    for (path, field) in bad_configs() {
+        let e = match kestrel_config::load(&path) {
+            Ok(_) => panic!("{} was accepted", path.display()),
+            Err(e) => e,
+        };
+        let msg = e.to_string();
+        assert_eq!(e.field(), Some(field.as_str()), "{}: {msg}", path.display());
+        assert!(msg.contains(&field), "{msg}");
+        assert!(
+            msg.starts_with(&*path.to_string_lossy()),
+            "origin missing: {msg}"
+        );
+    }
+}
+
+#[test]
+fn the_binary_refuses_each_bad_config_with_exit_2_and_starts_nothing() {
+    let bin = kestrel_bin();
+    for (path, field) in bad_configs() {
+        for (name, args) in COMMANDS {
+            let tmp = tempfile::tempdir().unwrap();
+            let out = tmp.path().join("out");
+            let o = Command::new(&bin)
+                .args(args(&path, &out))
+                .env_remove("RUST_BACKTRACE")
+                .output()
+                .unwrap();
+            let stderr = String::from_utf8_lossy(&o.stderr);
+            let what = format!("kestrel {name} {}", path.display());
+            assert_eq!(o.status.code(), Some(2), "{what}: {stderr}");
+            assert!(
+                stderr.contains(&field),
+                "{what}: {field} not named: {stderr}"
+            );
+            assert!(!stderr.contains("panicked"), "{what}: {stderr}");
+            assert!(!out.exists(), "{what}: wrote output");
+            assert_eq!(
+                std::fs::read_dir(tmp.path()).unwrap().count(),
+                0,
+                "{what}: created files"
+            );
+        }
+    }
+}
