@@ -34,9 +34,15 @@ fn main() {
         imu_rate_hz: get("--rate").map_or(1000.0, |s| s.parse().expect("--rate HZ")),
         camera_rate_hz: 50.0,
         wait_strategies: vec![WaitStrategy::Event, WaitStrategy::Poll],
-        rt: if args.iter().any(|a| a == "--rt") { RtChoice::On } else { RtChoice::Off },
+        rt: if args.iter().any(|a| a == "--rt") {
+            RtChoice::On
+        } else {
+            RtChoice::Off
+        },
         cpus: get("--cpus").map_or_else(Vec::new, |s| {
-            s.split(',').map(|c| c.parse().expect("--cpus 0,1")).collect()
+            s.split(',')
+                .map(|c| c.parse().expect("--cpus 0,1"))
+                .collect()
         }),
         priority: get("--priority").map_or(80, |s| s.parse().expect("--priority P")),
         baselines: true,
@@ -56,7 +62,8 @@ fn main() {
         program: std::env::current_exe().expect("current_exe"),
         args: vec!["__bench-peer".into()],
     };
-    let out = std::path::PathBuf::from(get("--out").unwrap_or_else(|| "target/bench-baselines".into()));
+    let out =
+        std::path::PathBuf::from(get("--out").unwrap_or_else(|| "target/bench-baselines".into()));
     let results = run_baselines(&plan, &peer, true).expect("baselines");
     let mut set = HistogramSet::new();
     for r in &results {
@@ -69,5 +76,11 @@ fn main() {
     print!("{}", report.to_terminal());
     let json = get("--json").map_or_else(|| out.join("baselines.json"), Into::into);
     report.write_json(&json).expect("json");
-    println!("wrote {} .hlog files, {} plot files and {} in {}", set.len(), plots.len(), json.display(), out.display());
+    println!(
+        "wrote {} .hlog files, {} plot files and {} in {}",
+        set.len(),
+        plots.len(),
+        json.display(),
+        out.display()
+    );
 }

@@ -323,11 +323,14 @@ enum Link {
         sock: Sock,
         buf: [u8; MESSAGE_BYTES],
     },
-    Iceoryx2 {
-        // Field order: the endpoint drops before the node it was made from.
-        ep: RawEndpoint,
-        _bus: Bus,
-    },
+    /// Boxed: the iceoryx2 ports are large (set-up only, not per message).
+    Iceoryx2(Box<IceLink>),
+}
+
+struct IceLink {
+    // Field order: the endpoint drops before the node it was made from.
+    ep: RawEndpoint,
+    _bus: Bus,
 }
 
 impl Link {
@@ -338,7 +341,7 @@ impl Link {
                 sock.send(&buf[..]).map_err(io("send"))?;
                 Ok(())
             }
-            Link::Iceoryx2 { ep, .. } => {
+            Link::Iceoryx2(ice) => {
                 let m = ImuSample {
                     header: Header {
                         stamp_ns: w.sent_ns,
@@ -348,7 +351,7 @@ impl Link {
                     publish_ns: w.peer_ns,
                     ..ImuSample::default()
                 };
-                Ok(ep.send(&m)?)
+                Ok(ice.ep.send(&m)?)
             }
         }
     }
@@ -380,8 +383,8 @@ impl Link {
                     Err(e) => return Err(io("recv")(e)),
                 }
             },
-            Link::Iceoryx2 { ep, .. } => loop {
-                if let Some(m) = ep.try_receive()? {
+            Link::Iceoryx2(ice) => loop {
+                if let Some(m) = ice.ep.try_receive()? {
                     return Ok(Some(Wire {
                         seq: m.header.seq,
                         sent_ns: m.header.stamp_ns,
@@ -392,7 +395,7 @@ impl Link {
                 if now >= deadline_ns {
                     return Ok(None);
                 }
-                ep.wait(deadline_ns - now)?;
+                ice.ep.wait(deadline_ns - now)?;
             },
         }
     }
@@ -427,14 +430,22 @@ fn config_err(field: &'static str, value: impl ToString, allowed: &'static str) 
 
 fn validate(cfg: &BaselineConfig) -> Result<(), BaselineError> {
     if !(cfg.rate_hz.is_finite() && cfg.rate_hz > 0.0 && cfg.rate_hz <= 100_000.0) {
-        return Err(config_err("rate_hz", cfg.rate_hz, "a number in (0, 100000]"));
+        return Err(config_err(
+            "rate_hz",
+            cfg.rate_hz,
+            "a number in (0, 100000]",
+        ));
     }
     if cfg.samples == 0 {
         return Err(config_err("samples", 0, "at least 1"));
     }
     for (field, rt) in [("parent_rt", &cfg.parent_rt), ("peer_rt", &cfg.peer_rt)] {
         if rt.validate().is_err() {
-            return Err(config_err(field, format!("{rt:?}"), "rt_priority in 1..=99"));
+            return Err(config_err(
+                field,
+                format!("{rt:?}"),
+                "rt_priority in 1..=99",
+            ));
         }
     }
     Ok(())
@@ -497,7 +508,7 @@ fn run_parent(
             )?;
             let ep = RawEndpoint::open(&bus, RawSide::Ping, cfg.wait == BaselineWait::Block)?;
             peer_args.extend(["--instance".into(), instance]);
-            Pending::Ice(Link::Iceoryx2 { ep, _bus: bus })
+            Pending::Ice(Link::Iceoryx2(Box::new(IceLink { ep, _bus: bus })))
         }
         Transport::Uds => {
             let dir = std::env::temp_dir().join(format!("kestrel-bench-{pid}-{id}"));
@@ -560,7 +571,8 @@ fn run_parent(
             sock.connect(&theirs)
                 .map_err(io(format!("connect {}", theirs.display())))?;
             let sock = Sock::Unix(sock);
-            sock.configure(cfg.wait, block_timeout).map_err(io("configure UDS"))?;
+            sock.configure(cfg.wait, block_timeout)
+                .map_err(io("configure UDS"))?;
             Link::Socket {
                 sock,
                 buf: [0; MESSAGE_BYTES],
@@ -570,7 +582,8 @@ fn run_parent(
             sock.connect(("127.0.0.1", ready.port))
                 .map_err(io(format!("connect UDP 127.0.0.1:{}", ready.port)))?;
             let sock = Sock::Udp(sock);
-            sock.configure(cfg.wait, block_timeout).map_err(io("configure UDP"))?;
+            sock.configure(cfg.wait, block_timeout)
+                .map_err(io("configure UDP"))?;
             Link::Socket {
                 sock,
                 buf: [0; MESSAGE_BYTES],
@@ -803,7 +816,9 @@ pub fn peer_main(args: &[String]) -> Result<(), BaselineError> {
     kestrel_rt::set_parent_death_signal(kestrel_rt::SIGKILL)
         .map_err(io("prctl(PR_SET_PDEATHSIG)"))?;
     if parent == 1 {
-        return Err(BaselineError::Peer("started without a parent (ppid 1)".into()));
+        return Err(BaselineError::Peer(
+            "started without a parent (ppid 1)".into(),
+        ));
     }
     let rt_applied = kestrel_rt::apply(&rt).all_applied();
     let block_timeout = Duration::from_nanos(PEER_POLL_NS);
@@ -813,7 +828,7 @@ pub fn peer_main(args: &[String]) -> Result<(), BaselineError> {
             let events = wait == BaselineWait::Block;
             let bus = Bus::open(&BusOptions::new(instance, "bench_peer").with_events(events))?;
             let ep = RawEndpoint::open(&bus, RawSide::Pong, events)?;
-            (Link::Iceoryx2 { ep, _bus: bus }, 0)
+            (Link::Iceoryx2(Box::new(IceLink { ep, _bus: bus })), 0)
         }
         Transport::Uds => {
             let theirs = parent_path.ok_or_else(|| missing("--parent-path"))?;
@@ -822,7 +837,8 @@ pub fn peer_main(args: &[String]) -> Result<(), BaselineError> {
             s.connect(&theirs)
                 .map_err(io(format!("connect {}", theirs.display())))?;
             let sock = Sock::Unix(s);
-            sock.configure(wait, block_timeout).map_err(io("configure UDS"))?;
+            sock.configure(wait, block_timeout)
+                .map_err(io("configure UDS"))?;
             let link = Link::Socket {
                 sock,
                 buf: [0; MESSAGE_BYTES],
@@ -836,7 +852,8 @@ pub fn peer_main(args: &[String]) -> Result<(), BaselineError> {
                 .map_err(io(format!("connect UDP 127.0.0.1:{port}")))?;
             let mine = s.local_addr().map_err(io("UDP local address"))?.port();
             let sock = Sock::Udp(s);
-            sock.configure(wait, block_timeout).map_err(io("configure UDP"))?;
+            sock.configure(wait, block_timeout)
+                .map_err(io("configure UDP"))?;
             let link = Link::Socket {
                 sock,
                 buf: [0; MESSAGE_BYTES],

@@ -136,12 +136,13 @@ impl LatencyHistogram {
     pub fn new(name: impl Into<String>) -> Result<Self, HistogramError> {
         let name = name.into();
         validate_name(&name)?;
-        let hist = Histogram::new_with_bounds(LOWEST_NS, HIGHEST_NS, SIGNIFICANT_DIGITS).map_err(
-            |e| HistogramError::Hdr {
-                name: name.clone(),
-                reason: format!("{e:?}"),
-            },
-        )?;
+        let hist =
+            Histogram::new_with_bounds(LOWEST_NS, HIGHEST_NS, SIGNIFICANT_DIGITS).map_err(|e| {
+                HistogramError::Hdr {
+                    name: name.clone(),
+                    reason: format!("{e:?}"),
+                }
+            })?;
         Ok(Self {
             name,
             hist,
@@ -204,7 +205,8 @@ impl LatencyHistogram {
         if self.hist.is_empty() {
             return 0;
         }
-        self.hist.value_at_quantile((percentile / 100.0).clamp(0.0, 1.0))
+        self.hist
+            .value_at_quantile((percentile / 100.0).clamp(0.0, 1.0))
     }
 
     /// p50/p90/p99/p99.9/max/min/mean, count and lost.
@@ -230,10 +232,12 @@ impl LatencyHistogram {
 
     /// Add `other`'s values and lost count to this histogram (names may differ).
     pub fn merge(&mut self, other: &LatencyHistogram) -> Result<(), HistogramError> {
-        self.hist.add(&other.hist).map_err(|e| HistogramError::Hdr {
-            name: self.name.clone(),
-            reason: format!("merge {:?}: {e:?}", other.name),
-        })?;
+        self.hist
+            .add(&other.hist)
+            .map_err(|e| HistogramError::Hdr {
+                name: self.name.clone(),
+                reason: format!("merge {:?}: {e:?}", other.name),
+            })?;
         self.lost = self.lost.saturating_add(other.lost);
         self.saturated = self.saturated.saturating_add(other.saturated);
         Ok(())
@@ -327,12 +331,13 @@ impl LatencyHistogram {
                     what: what(&name),
                     reason: format!("base64: {e}"),
                 })?;
-            let h: Histogram<u64> = deserializer
-                .deserialize(&mut raw.as_slice())
-                .map_err(|e| HistogramError::Log {
-                    what: what(&name),
-                    reason: format!("histogram: {e:?}"),
-                })?;
+            let h: Histogram<u64> =
+                deserializer
+                    .deserialize(&mut raw.as_slice())
+                    .map_err(|e| HistogramError::Log {
+                        what: what(&name),
+                        reason: format!("histogram: {e:?}"),
+                    })?;
             match &mut total {
                 None => total = Some(h),
                 Some(t) => t.add(&h).map_err(|e| HistogramError::Log {

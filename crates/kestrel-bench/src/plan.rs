@@ -29,7 +29,11 @@ impl RunSpec {
     /// Stable key of the run, e.g. `"poll"`, `"event.rt"`, `"sleep_spin"`.
     pub fn key(&self) -> String {
         let w = wait_key(self.wait_strategy);
-        if self.rt { format!("{w}.rt") } else { w.to_string() }
+        if self.rt {
+            format!("{w}.rt")
+        } else {
+            w.to_string()
+        }
     }
 }
 
@@ -123,7 +127,11 @@ impl BenchPlan {
             return Err(err("warmup_s", self.warmup_s, "a number in [0, 3600]"));
         }
         if !pos(self.imu_rate_hz) || self.imu_rate_hz > 100_000.0 {
-            return Err(err("imu_rate_hz", self.imu_rate_hz, "a number in (0, 100000]"));
+            return Err(err(
+                "imu_rate_hz",
+                self.imu_rate_hz,
+                "a number in (0, 100000]",
+            ));
         }
         if !pos(self.camera_rate_hz) || self.camera_rate_hz > self.imu_rate_hz {
             return Err(err(

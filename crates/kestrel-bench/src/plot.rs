@@ -135,12 +135,14 @@ pub fn plot_percentiles(
     {
         let root = SVGBackend::new(&svg, PLOT_SIZE_PX).into_drawing_area();
         draw(&root, &curves, title).map_err(|e| draw_err(&svg)(format!("{e:?}")))?;
-        root.present().map_err(|e| draw_err(&svg)(format!("{e:?}")))?;
+        root.present()
+            .map_err(|e| draw_err(&svg)(format!("{e:?}")))?;
     }
     {
         let root = BitMapBackend::new(&png, PLOT_SIZE_PX).into_drawing_area();
         draw(&root, &curves, title).map_err(|e| draw_err(&png)(format!("{e:?}")))?;
-        root.present().map_err(|e| draw_err(&png)(format!("{e:?}")))?;
+        root.present()
+            .map_err(|e| draw_err(&png)(format!("{e:?}")))?;
     }
     Ok((svg, png))
 }
@@ -198,7 +200,9 @@ fn draw<DB: DrawingBackend>(
         chart
             .draw_series(LineSeries::new(c.iter().copied(), color.stroke_width(2)))?
             .label(*label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
     }
     chart
         .configure_series_labels()
@@ -247,7 +251,11 @@ pub fn write_plots(
         for w in waits {
             emit(
                 format!("latency_baselines_{}", w.key()),
-                format!("Transport baselines ({}), {} B messages", w.key(), crate::MESSAGE_BYTES),
+                format!(
+                    "Transport baselines ({}), {} B messages",
+                    w.key(),
+                    crate::MESSAGE_BYTES
+                ),
                 base_series(w).collect(),
             )?;
         }
@@ -259,7 +267,9 @@ pub fn write_plots(
             .filter(|h| !h.name().starts_with("loop."))
             .map(|h| (format!("Kestrel {}", h.name()), h))
             .collect();
-        series.extend(base_series(crate::BaselineWait::for_strategy(spec.wait_strategy)));
+        series.extend(base_series(crate::BaselineWait::for_strategy(
+            spec.wait_strategy,
+        )));
         emit(
             format!("latency_{key}"),
             format!("Kestrel latency, wait strategy {key}"),

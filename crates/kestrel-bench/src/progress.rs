@@ -63,7 +63,10 @@ mod tests {
     #[test]
     fn line_shows_percentage_and_bar() {
         let p = Progress::new("uds.poll", false);
-        assert_eq!(p.line(50, 200), format!("uds.poll [{}{}]  25 %", "#".repeat(5), " ".repeat(15)));
+        assert_eq!(
+            p.line(50, 200),
+            format!("uds.poll [{}{}]  25 %", "#".repeat(5), " ".repeat(15))
+        );
         assert!(p.line(7, 0).ends_with("100 %"));
         assert!(p.line(300, 200).ends_with("100 %"));
     }

@@ -222,8 +222,16 @@ impl BenchReport {
             let bname = |t: Transport, hop: &str| format!("baseline.{}.{hop}", baseline_key(t, w));
             let s2m = run.hop(HopId::SensorToMotor).map(|s| s.p50_ns);
             let i2a = run.hop(HopId::ImuToAttitude).map(|s| s.p50_ns);
-            let two = |t: Transport| base(t).filter(|b| b.two_hop.count > 0).map(|b| b.two_hop.p50_ns);
-            let one = |t: Transport| base(t).filter(|b| b.one_hop.count > 0).map(|b| b.one_hop.p50_ns);
+            let two = |t: Transport| {
+                base(t)
+                    .filter(|b| b.two_hop.count > 0)
+                    .map(|b| b.two_hop.p50_ns)
+            };
+            let one = |t: Transport| {
+                base(t)
+                    .filter(|b| b.one_hop.count > 0)
+                    .map(|b| b.one_hop.p50_ns)
+            };
             let mut add = |name: &str, label: String, num: String, den: String, v: Option<f64>| {
                 ratios.insert(
                     format!("{}.{name}", run.key),
@@ -257,7 +265,10 @@ impl BenchReport {
                 let k = t.key();
                 let v = add(
                     &format!("{k}_two_hop_vs_sensor_to_motor"),
-                    format!("{} two-hop ({wk}) p50 / Kestrel sensor→motor p50", t.label()),
+                    format!(
+                        "{} two-hop ({wk}) p50 / Kestrel sensor→motor p50",
+                        t.label()
+                    ),
                     bname(t, "two_hop"),
                     HopId::SensorToMotor.name().into(),
                     ratio_of(two(t), s2m),
@@ -271,21 +282,22 @@ impl BenchReport {
                     ratio_of(one(t), i2a),
                 );
             }
-            let goal = |name: String, description: String, value: Option<f64>, target: f64, cmp: &str| {
-                let met = value.map(|v| match cmp {
-                    "<=" => v <= target,
-                    ">=" => v >= target,
-                    _ => v < target,
-                });
-                Goal {
-                    name,
-                    description,
-                    value,
-                    target,
-                    comparison: cmp.into(),
-                    met,
-                }
-            };
+            let goal =
+                |name: String, description: String, value: Option<f64>, target: f64, cmp: &str| {
+                    let met = value.map(|v| match cmp {
+                        "<=" => v <= target,
+                        ">=" => v >= target,
+                        _ => v < target,
+                    });
+                    Goal {
+                        name,
+                        description,
+                        value,
+                        target,
+                        comparison: cmp.into(),
+                        met,
+                    }
+                };
             goals.push(goal(
                 format!("{}.sensor_to_motor_within_2x_raw", run.key),
                 "sensor→motor p50 / raw iceoryx2 two-hop p50".into(),
@@ -305,7 +317,10 @@ impl BenchReport {
             for (k, v) in over {
                 goals.push(goal(
                     format!("{}.{k}_over_kestrel", run.key),
-                    format!("{} two-hop p50 / Kestrel sensor→motor p50", k.to_uppercase()),
+                    format!(
+                        "{} two-hop p50 / Kestrel sensor→motor p50",
+                        k.to_uppercase()
+                    ),
                     v,
                     10.0,
                     ">=",
@@ -333,13 +348,24 @@ impl BenchReport {
         let mut out = String::new();
         for run in &self.runs {
             let rt = if run.rt.requested {
-                if run.rt.applied { "RT on" } else { "RT requested, partly refused" }
+                if run.rt.applied {
+                    "RT on"
+                } else {
+                    "RT requested, partly refused"
+                }
             } else {
                 "RT off"
             };
-            let _ = writeln!(out, "== Kestrel, wait strategy {} ({rt}) ==", wait_key(run.wait_strategy));
-            let rows: Vec<(&str, &LatencySummary)> =
-                run.histograms.iter().map(|(k, v)| (k.as_str(), v)).collect();
+            let _ = writeln!(
+                out,
+                "== Kestrel, wait strategy {} ({rt}) ==",
+                wait_key(run.wait_strategy)
+            );
+            let rows: Vec<(&str, &LatencySummary)> = run
+                .histograms
+                .iter()
+                .map(|(k, v)| (k.as_str(), v))
+                .collect();
             out.push_str(&format_table(&rows));
             for (p, c) in &run.loops {
                 let _ = writeln!(
@@ -370,7 +396,9 @@ impl BenchReport {
         if !self.ratios.is_empty() {
             let _ = writeln!(out, "== Ratios ==");
             for (k, r) in &self.ratios {
-                let v = r.value.map_or_else(|| "n/a".to_string(), |v| format!("{v:.1}x"));
+                let v = r
+                    .value
+                    .map_or_else(|| "n/a".to_string(), |v| format!("{v:.1}x"));
                 let run = k.split('.').next().unwrap_or("");
                 let _ = writeln!(out, "  [{run}] {} = {v}", r.label);
             }
@@ -378,7 +406,9 @@ impl BenchReport {
         if !self.goals.is_empty() {
             let _ = writeln!(out, "== Goals (reported, not enforced) ==");
             for g in &self.goals {
-                let v = g.value.map_or_else(|| "n/a".to_string(), |v| format!("{v:.2}"));
+                let v = g
+                    .value
+                    .map_or_else(|| "n/a".to_string(), |v| format!("{v:.2}"));
                 let met = match g.met {
                     Some(true) => "met",
                     Some(false) => "NOT met",
@@ -402,7 +432,12 @@ fn us(ns: u64) -> String {
 /// A table with one row per `(name, summary)`: name, p50, p90, p99, p99.9,
 /// max (µs, 2 decimals), count, lost.
 pub fn format_table(rows: &[(&str, &LatencySummary)]) -> String {
-    let w = rows.iter().map(|(n, _)| n.chars().count()).max().unwrap_or(4).max(4);
+    let w = rows
+        .iter()
+        .map(|(n, _)| n.chars().count())
+        .max()
+        .unwrap_or(4)
+        .max(4);
     let mut out = String::new();
     let _ = writeln!(
         out,

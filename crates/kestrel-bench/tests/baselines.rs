@@ -38,9 +38,20 @@ fn check(transport: Transport, wait: BaselineWait) {
     // A round trip contains the one-way trip of the same message.
     assert!(two.p50_ns >= one.min_ns, "{key}");
     assert!(!r.interrupted);
-    assert_eq!(r.message_bytes, core::mem::size_of::<kestrel_bus::msg::ImuSample>());
-    assert_eq!(calls.last(), Some(&(220, 220)), "{key}: progress must reach the total");
-    assert!(!process_alive(r.peer_pid), "{key}: peer {} left behind", r.peer_pid);
+    assert_eq!(
+        r.message_bytes,
+        core::mem::size_of::<kestrel_bus::msg::ImuSample>()
+    );
+    assert_eq!(
+        calls.last(),
+        Some(&(220, 220)),
+        "{key}: progress must reach the total"
+    );
+    assert!(
+        !process_alive(r.peer_pid),
+        "{key}: peer {} left behind",
+        r.peer_pid
+    );
 }
 
 #[test]

@@ -129,10 +129,13 @@ fn garbage_log_is_an_error() {
 
 #[test]
 fn hop_recorder_records_hops_losses_and_loops() {
-    let mut r = HopRecorder::new("attitude", &[HopId::ImuToAttitude, HopId::SetpointToAttitude])
-        .unwrap()
-        .with_loop(1000.0)
-        .unwrap();
+    let mut r = HopRecorder::new(
+        "attitude",
+        &[HopId::ImuToAttitude, HopId::SetpointToAttitude],
+    )
+    .unwrap()
+    .with_loop(1000.0)
+    .unwrap();
     r.record_hop_seq(HopId::ImuToAttitude, 1, 1_000, 6_000);
     r.record_hop_seq(HopId::ImuToAttitude, 2, 2_000, 9_000);
     r.record_hop_seq(HopId::ImuToAttitude, 5, 3_000, 4_000); // 3 and 4 lost
@@ -153,7 +156,15 @@ fn hop_recorder_records_hops_losses_and_loops() {
     assert_relative_eq!(imu.max_ns as f64, 7_000.0, max_relative = 1e-3);
     assert!(r.hop(HopId::CameraToMotor).is_none());
     let c = r.loop_counters().unwrap();
-    assert_eq!((c.iterations, c.overruns, c.missed_periods, c.unrecorded_hops), (10, 1, 0, 1));
+    assert_eq!(
+        (
+            c.iterations,
+            c.overruns,
+            c.missed_periods,
+            c.unrecorded_hops
+        ),
+        (10, 1, 0, 1)
+    );
     assert_eq!(c.period_ns, 1_000_000);
 
     let set = r.to_set();

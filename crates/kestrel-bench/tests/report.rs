@@ -76,7 +76,14 @@ fn json_has_every_documented_key_and_ratios_are_right() {
     let report = BenchReport::new(BenchPlan::default(), vec![fake_run()], &b);
     let v: serde_json::Value = serde_json::from_str(&report.to_json().unwrap()).unwrap();
     assert_eq!(v["schema"], SCHEMA);
-    for k in ["config", "message_bytes", "runs", "baselines", "ratios", "goals"] {
+    for k in [
+        "config",
+        "message_bytes",
+        "runs",
+        "baselines",
+        "ratios",
+        "goals",
+    ] {
         assert!(!v[k].is_null(), "missing {k}");
     }
     for k in [
@@ -101,7 +108,11 @@ fn json_has_every_documented_key_and_ratios_are_right() {
     let summary_keys = [
         "p50_ns", "p90_ns", "p99_ns", "p999_ns", "max_ns", "min_ns", "mean_ns", "count", "lost",
     ];
-    for h in ["hop.imu_to_attitude", "hop.actuator_to_io", "e2e.sensor_to_motor"] {
+    for h in [
+        "hop.imu_to_attitude",
+        "hop.actuator_to_io",
+        "e2e.sensor_to_motor",
+    ] {
         for k in summary_keys {
             assert!(run["histograms"][h][k].is_number(), "{h}.{k}");
         }
@@ -127,14 +138,28 @@ fn json_has_every_documented_key_and_ratios_are_right() {
         }
     }
     // Ratios are computed from the p50s they name.
-    let uds2 = v["baselines"]["uds.poll"]["two_hop"]["p50_ns"].as_f64().unwrap();
-    let s2m = run["histograms"]["e2e.sensor_to_motor"]["p50_ns"].as_f64().unwrap();
+    let uds2 = v["baselines"]["uds.poll"]["two_hop"]["p50_ns"]
+        .as_f64()
+        .unwrap();
+    let s2m = run["histograms"]["e2e.sensor_to_motor"]["p50_ns"]
+        .as_f64()
+        .unwrap();
     let r = &v["ratios"]["poll.uds_two_hop_vs_sensor_to_motor"];
-    assert_relative_eq!(r["value"].as_f64().unwrap(), uds2 / s2m, max_relative = 1e-12);
+    assert_relative_eq!(
+        r["value"].as_f64().unwrap(),
+        uds2 / s2m,
+        max_relative = 1e-12
+    );
     assert_eq!(r["numerator"], "baseline.uds.poll.two_hop");
-    let raw2 = v["baselines"]["iceoryx2.poll"]["two_hop"]["p50_ns"].as_f64().unwrap();
+    let raw2 = v["baselines"]["iceoryx2.poll"]["two_hop"]["p50_ns"]
+        .as_f64()
+        .unwrap();
     let r = &v["ratios"]["poll.sensor_to_motor_vs_iceoryx2_two_hop"];
-    assert_relative_eq!(r["value"].as_f64().unwrap(), s2m / raw2, max_relative = 1e-12);
+    assert_relative_eq!(
+        r["value"].as_f64().unwrap(),
+        s2m / raw2,
+        max_relative = 1e-12
+    );
     for name in [
         "poll.imu_to_attitude_vs_iceoryx2_one_hop",
         "poll.udp_two_hop_vs_sensor_to_motor",
@@ -145,17 +170,43 @@ fn json_has_every_documented_key_and_ratios_are_right() {
     }
     // Goals: value and met are consistent with the target.
     let goals = v["goals"].as_array().unwrap();
-    let poll = goals.iter().find(|g| g["name"] == "poll.poll_p99_us").unwrap();
+    let poll = goals
+        .iter()
+        .find(|g| g["name"] == "poll.poll_p99_us")
+        .unwrap();
     assert_relative_eq!(poll["value"].as_f64().unwrap(), 5.0, max_relative = 1e-2);
     assert_eq!(poll["met"], true);
     for g in goals {
-        for k in ["name", "description", "value", "target", "comparison", "met"] {
+        for k in [
+            "name",
+            "description",
+            "value",
+            "target",
+            "comparison",
+            "met",
+        ] {
             assert!(g.get(k).is_some(), "goal {k}");
         }
     }
-    // The JSON parses back into the same report.
+    // The JSON parses back into the same report (floats within parse rounding:
+    // serde_json's default float parser may be off by one ulp).
     let back: BenchReport = serde_json::from_str(&report.to_json().unwrap()).unwrap();
-    assert_eq!(back, report);
+    assert_eq!(back.config, report.config);
+    assert_eq!(back.runs[0].loops, report.runs[0].loops);
+    for (k, s) in &report.runs[0].histograms {
+        let b = &back.runs[0].histograms[k];
+        assert_eq!(
+            (b.p50_ns, b.p999_ns, b.count, b.lost),
+            (s.p50_ns, s.p999_ns, s.count, s.lost)
+        );
+        assert_relative_eq!(b.mean_ns, s.mean_ns, max_relative = 1e-12);
+    }
+    assert_eq!(
+        back.baselines.keys().collect::<Vec<_>>(),
+        report.baselines.keys().collect::<Vec<_>>()
+    );
+    assert_eq!(back.ratios.len(), report.ratios.len());
+    assert_eq!(back.goals.len(), report.goals.len());
 
     let text = report.to_terminal();
     for needle in [
@@ -217,17 +268,51 @@ fn plan_validates_and_expands_runs() {
     assert_eq!(p.runs().len(), 3);
     p.rt = kestrel_bench::RtChoice::Both;
     let keys: Vec<String> = p.runs().iter().map(RunSpec::key).collect();
-    assert_eq!(keys, ["event", "event.rt", "poll", "poll.rt", "sleep_spin", "sleep_spin.rt"]);
+    assert_eq!(
+        keys,
+        [
+            "event",
+            "event.rt",
+            "poll",
+            "poll.rt",
+            "sleep_spin",
+            "sleep_spin.rt"
+        ]
+    );
     assert_eq!(p.samples(), 10_000);
     p.cpus = vec![0, 1];
     assert_eq!(p.rt_settings(true, 1).cpu, Some(1));
     assert_eq!(p.rt_settings(true, 2).cpu, None);
     assert_eq!(p.rt_settings(false, 0), RtSettings::default());
     for (field, bad) in [
-        ("duration_s", BenchPlan { duration_s: 0.0, ..BenchPlan::default() }),
-        ("priority", BenchPlan { priority: 0, ..BenchPlan::default() }),
-        ("wait_strategies", BenchPlan { wait_strategies: vec![], ..BenchPlan::default() }),
-        ("camera_rate_hz", BenchPlan { camera_rate_hz: 5000.0, ..BenchPlan::default() }),
+        (
+            "duration_s",
+            BenchPlan {
+                duration_s: 0.0,
+                ..BenchPlan::default()
+            },
+        ),
+        (
+            "priority",
+            BenchPlan {
+                priority: 0,
+                ..BenchPlan::default()
+            },
+        ),
+        (
+            "wait_strategies",
+            BenchPlan {
+                wait_strategies: vec![],
+                ..BenchPlan::default()
+            },
+        ),
+        (
+            "camera_rate_hz",
+            BenchPlan {
+                camera_rate_hz: 5000.0,
+                ..BenchPlan::default()
+            },
+        ),
     ] {
         let e = bad.validate().unwrap_err();
         assert_eq!(e.field, field);

@@ -140,10 +140,7 @@ impl RawEndpoint {
             .publisher
             .loan_uninit()
             .map_err(raw_err("loan sample"))?;
-        sample
-            .write_payload(*msg)
-            .send()
-            .map_err(raw_err("send"))?;
+        sample.write_payload(*msg).send().map_err(raw_err("send"))?;
         if let Some(n) = &self.notifier {
             n.notify().map_err(raw_err("notify"))?;
         }

@@ -1,0 +1,289 @@
+//! Tests of `kestrel certify` / `kestrel plot` and of the analysis against the nonlinear
+//! simulation (`kestrel_nodes::sim::run`).
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use kestrel::certify::{self, Verdict};
+use kestrel_config::StackConfig;
+use kestrel_control::stability::linear::{epsilon_margins, hover_matrix};
+use kestrel_control::stability::sampled::analyse;
+use kestrel_control::stability::spectral_abscissa;
+use kestrel_nodes::sim::{NoObserver, run};
+use nalgebra::Vector3;
+use std::path::Path;
+use std::process::Command;
+
+fn workspace_file(rel: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(rel)
+}
+
+fn load(rel: &str) -> StackConfig {
+    kestrel_config::load(workspace_file(rel)).unwrap()
+}
+
+/// The paper's scenario with perfect sensors at `hz`, from a small offset (linear regime).
+fn config(kx: f64, k1: f64, epsilon: f64, hz: f64, duration_s: f64, extra: &str) -> StackConfig {
+    let text = format!(
+        r#"
+[vehicle]
+mass_kg = 2.5
+inertia_kgm2 = [0.13, 0.13, 0.16]
+[position]
+kx = {kx}
+k1 = {k1}
+[attitude]
+epsilon = {epsilon}
+l = 0.77
+l1 = 0.75
+l2 = 0.26
+[plant]
+step_hz = {hz}
+actuators = "ideal"
+[guidance]
+setpoint_m = [0.0, 0.0, 1.0]
+[scenario]
+duration_s = {duration_s}
+initial_position_m = [0.1, -0.1, 1.05]
+{extra}
+"#
+    );
+    kestrel_config::parse(&text, "test.toml").unwrap()
+}
+
+fn final_error_m(cfg: &StackConfig) -> f64 {
+    let r = run(cfg, &mut NoObserver).unwrap();
+    let p = r.final_truth.position_m;
+    let e = (Vector3::new(p[0], p[1], p[2]) - cfg.setpoint_m()).norm();
+    if e.is_finite() { e } else { f64::INFINITY }
+}
+
+/// The linearised ε limit (continuous time) predicts the nonlinear simulation: just below it the
+/// run converges, just above it it does not. Gains kx = 0.5, k1 = 1 put the limit inside (0, 1].
+#[test]
+fn linearised_epsilon_limit_matches_the_nonlinear_simulation() {
+    let (kx, k1, hz) = (0.5, 1.0, 500.0);
+    let probe = config(kx, k1, 0.1, hz, 1.0, "");
+    let g = certify::hover_gains(&probe);
+    let limit = epsilon_margins(
+        |e| spectral_abscissa(&hover_matrix(&g.with_epsilon(e), None)) < 0.0,
+        0.1,
+        1e-3,
+        1.0,
+        20,
+        1e-4,
+    )
+    .unwrap()
+    .upper
+    .expect("a limit inside (0, 1]");
+    assert!(limit > 0.3 && limit < 0.8, "limit {limit}");
+    let initial = 0.1f64.hypot(0.1).hypot(0.05);
+    for (factor, converges) in [(0.9, true), (1.1, false)] {
+        let eps = limit * factor;
+        let probe = config(kx, k1, eps, hz, 1.0, "");
+        // The sampled analysis at the simulated rate agrees on the side of the limit, and gives
+        // the run length: long enough for e^{±3} of the critical mode.
+        let an = analyse(&certify::deployed_loop(&probe)).unwrap();
+        assert_eq!(an.is_stable(), converges, "eps {eps}: {an:?}");
+        let duration = (3.0 / an.decay_rate_per_s.abs()).clamp(30.0, 150.0).round();
+        let cfg = config(kx, k1, eps, hz, duration, "");
+        let err = final_error_m(&cfg);
+        if converges {
+            assert!(err < 0.2 * initial, "eps {eps}: final error {err} after {duration} s");
+        } else {
+            assert!(err > 3.0 * initial, "eps {eps}: final error {err} after {duration} s");
+        }
+    }
+}
+
+#[test]
+fn verdicts_for_proven_beyond_proof_and_unstable_configs() {
+    // The paper's own configuration: stable at hover as deployed, ε = 0.3 far above ε*.
+    let paper = load("config/paper.toml");
+    let (v, eps_star, rho) = certify::verdict(&paper).unwrap();
+    assert_eq!(v, Verdict::StableBeyondProof);
+    assert!(eps_star > 0.0 && eps_star < 0.3 && rho < 1.0);
+    let x4 = load("config/x4flyer.toml");
+    assert_eq!(certify::verdict(&x4).unwrap().0, Verdict::StableBeyondProof);
+
+    // Proven: the paper's gains with ε below ε* (large thrust margin), on a plant fast enough
+    // for the attitude gains ∝ 1/ε².
+    let proven_extra = "[certify]\nthrust_margin_n = 22.0\n";
+    let probe = config(0.1, 0.41, 0.3, 20_000.0, 1.0, proven_extra);
+    let eps_star = certify::epsilon_star(&probe);
+    assert!(eps_star > 1e-3, "{eps_star}");
+    let proven = config(0.1, 0.41, 0.8 * eps_star, 20_000.0, 1.0, proven_extra);
+    let (v, _, rho) = certify::verdict(&proven).unwrap();
+    assert_eq!(v, Verdict::Proven, "rho {rho}");
+    // The same ε on the paper's 1 kHz plant: the sampled attitude loop is unstable.
+    let fast_gains_slow_plant = config(0.1, 0.41, 0.8 * eps_star, 1000.0, 1.0, proven_extra);
+    assert_eq!(
+        certify::verdict(&fast_gains_slow_plant).unwrap().0,
+        Verdict::UnstableAsDeployed
+    );
+
+    // Unstable: the X4-flyer with 1.5 s of camera latency.
+    let mut slow_camera = x4.clone();
+    slow_camera.camera.latency_ms = 1500.0;
+    slow_camera.validate().unwrap();
+    assert_eq!(
+        certify::verdict(&slow_camera).unwrap().0,
+        Verdict::UnstableAsDeployed
+    );
+    assert!(certify::gate(&slow_camera, false).is_err());
+    assert_eq!(
+        certify::gate(&slow_camera, true).unwrap(),
+        Verdict::UnstableAsDeployed
+    );
+    assert_eq!(certify::gate(&paper, false).unwrap(), Verdict::StableBeyondProof);
+}
+
+#[test]
+fn full_report_is_consistent() {
+    let x4 = load("config/x4flyer.toml");
+    let r = certify::analyse(&x4).unwrap();
+    assert_eq!(r.verdict, Verdict::StableBeyondProof);
+    let d = &r.deployed;
+    assert_eq!(d.common_period_ticks, 210);
+    assert_eq!(d.actuator_lag_s, Some(0.03));
+    assert!(d.stable && d.spectral_radius < 1.0);
+    // Margins bracket the configured values and are where stability is lost.
+    let lat = d.max_camera_latency_ticks.unwrap();
+    assert!(lat >= 40 && !d.max_camera_latency_at_search_limit);
+    let with_latency = |ms: f64| {
+        let mut c = x4.clone();
+        c.camera.latency_ms = ms;
+        analyse(&certify::deployed_loop(&c)).unwrap().is_stable()
+    };
+    assert!(with_latency(lat as f64) && !with_latency(lat as f64 + 1.0));
+    let eps_min = d.epsilon_min.unwrap();
+    assert!(eps_min < 0.3);
+    let with_eps = |e: f64| {
+        let mut lp = certify::deployed_loop(&x4);
+        lp.gains = lp.gains.with_epsilon(e);
+        analyse(&lp).unwrap().is_stable()
+    };
+    assert!(with_eps(eps_min + 2e-4) && !with_eps(eps_min - 2e-4));
+    // Part 2: the paper's gains stay stable for every ε ≤ 1.
+    assert!(r.hover.stable_for_all_epsilon_up_to_1);
+    assert!(r.hover.epsilon_limit.unwrap() > 1.0);
+    assert_eq!(r.hover.eigenvalues.len(), 15);
+    // Part 1: optimal k beats Q = I; ε* = min(ε*1, ε*2).
+    let b = &r.bound;
+    let opt = b.q_optimal.as_ref().unwrap();
+    assert!(opt.epsilon_star >= b.q_identity.as_ref().unwrap().epsilon_star);
+    assert_eq!(opt.epsilon_star, opt.epsilon_star_1.min(opt.epsilon_star_2));
+    assert_eq!(b.epsilon_star, opt.epsilon_star);
+    assert!(!b.epsilon_below_bound);
+}
+
+fn kestrel() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_kestrel"))
+}
+
+#[test]
+fn certify_cli_writes_documented_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("certify.json");
+    let o = kestrel()
+        .args(["certify", "--config"])
+        .arg(workspace_file("config/paper.toml"))
+        .arg("--json")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{stdout}{}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("verdict: stable_beyond_proof"), "{stdout}");
+    let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(j["schema"], certify::SCHEMA);
+    assert_eq!(j["verdict"], "stable_beyond_proof");
+    for key in [
+        "epsilon_star",
+        "thrust_min_n",
+        "thrust_max_n",
+        "c_source",
+        "q_identity",
+        "q_optimal",
+        "epsilon_below_bound",
+        "region_of_attraction_possible",
+    ] {
+        assert!(j["bound"].get(key).is_some(), "bound.{key}");
+    }
+    for key in ["q_scale", "epsilon_star_1", "epsilon_star_2", "v0", "v_max", "condition_52"] {
+        assert!(j["bound"]["q_optimal"].get(key).is_some(), "q_optimal.{key}");
+    }
+    for key in ["eigenvalues", "spectral_abscissa_per_s", "stable_for_all_epsilon_up_to_1"] {
+        assert!(j["hover"].get(key).is_some(), "hover.{key}");
+    }
+    for key in [
+        "spectral_radius",
+        "common_period_ticks",
+        "epsilon_max",
+        "epsilon_min",
+        "max_guidance_period_ticks",
+        "max_camera_latency_ticks",
+    ] {
+        assert!(j["deployed"].get(key).is_some(), "deployed.{key}");
+    }
+}
+
+#[test]
+fn sim_refuses_an_unstable_config_unless_allowed_and_plots() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(workspace_file("config/x4flyer.toml"))
+        .unwrap()
+        .replace("latency_ms = 40.0", "latency_ms = 1500.0")
+        .replace("duration_s = 30.0", "duration_s = 2.0");
+    let cfg = dir.path().join("slow.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let refused = kestrel()
+        .args(["sim", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(dir.path().join("a"))
+        .output()
+        .unwrap();
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stdout).contains("certify: unstable_as_deployed"));
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("--allow-unstable"));
+    assert!(!dir.path().join("a").join("trajectory.csv").exists());
+    let allowed = kestrel()
+        .args(["sim", "--allow-unstable", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(dir.path().join("b"))
+        .output()
+        .unwrap();
+    assert!(allowed.status.success(), "{}", String::from_utf8_lossy(&allowed.stderr));
+    for f in [
+        "trajectory.csv",
+        "fig2_position_attitude.png",
+        "fig3_thrust_torque.svg",
+        "fig4_attitude_error.png",
+    ] {
+        assert!(dir.path().join("b").join(f).exists(), "{f}");
+    }
+    // kestrel plot into another folder; --no-plot writes no figures.
+    let figs = dir.path().join("figs");
+    let o = kestrel()
+        .arg("plot")
+        .arg(dir.path().join("b"))
+        .arg("--out")
+        .arg(&figs)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(figs.join("fig2_position_attitude.svg").exists());
+    let o = kestrel()
+        .args(["sim", "--allow-unstable", "--no-plot", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(dir.path().join("c"))
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    assert!(!dir.path().join("c").join("fig2_position_attitude.png").exists());
+    // plot of a folder without trajectory.csv fails and names it.
+    let o = kestrel().arg("plot").arg(dir.path()).output().unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("trajectory.csv"));
+}

@@ -1,0 +1,100 @@
+//! `kestrel fly --timing lockstep` really launches the four processes and
+//! reproduces `kestrel sim` byte for byte (trajectory.csv and summary.json);
+//! two lockstep flights are identical; a bad configuration starts nothing.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod fly_support;
+use fly_support::*;
+
+fn read(p: &std::path::Path) -> Vec<u8> {
+    std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// Fly `config` in lockstep for `duration` s and compare with `kestrel sim`.
+fn lockstep_equals_sim(config: &str, duration: &str, name: &str, runs: usize) {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = repo().join(config);
+    let sim_out = tmp.path().join("sim");
+    assert_ok(&sim(&cfg, &sim_out, &["--duration-s", duration]), "kestrel sim");
+    let want_csv = read(&sim_out.join("trajectory.csv"));
+    let want_json = read(&sim_out.join("summary.json"));
+    for run in 0..runs {
+        let out = tmp.path().join(format!("fly{run}"));
+        let inst = instance(&format!("{name}{run}"));
+        let o = fly(
+            &cfg,
+            &out,
+            &inst,
+            &["--timing", "lockstep", "--duration-s", duration],
+        );
+        assert_ok(&o, "kestrel fly");
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        assert!(stdout.contains(" 0 lost by the recorder"), "{stdout}");
+        let csv = read(&out.join("trajectory.csv"));
+        assert!(
+            csv == want_csv,
+            "run {run}: trajectory.csv of the lockstep flight differs from kestrel sim ({} vs {} bytes)",
+            csv.len(),
+            want_csv.len()
+        );
+        assert_eq!(
+            String::from_utf8_lossy(&read(&out.join("summary.json"))),
+            String::from_utf8_lossy(&want_json),
+            "run {run}: summary.json differs"
+        );
+        assert!(out.join("flight.mcap").metadata().unwrap().len() > 1000);
+        assert!(out.join("stack.log").exists());
+        assert_nothing_left(&out, &inst);
+    }
+}
+
+#[test]
+fn paper_lockstep_equals_sim_and_repeats_bit_for_bit() {
+    // Two flights, each compared with the same sim output: they are equal to each other too.
+    lockstep_equals_sim("config/paper.toml", "5", "paper5_", 2);
+}
+
+#[test]
+fn sitl_lockstep_equals_sim() {
+    // sitl.toml is a realtime config: --timing lockstep overrides it.
+    lockstep_equals_sim("config/sitl.toml", "5", "sitl5_", 1);
+}
+
+#[test]
+fn paper_full_30_s_lockstep_equals_sim() {
+    lockstep_equals_sim("config/paper.toml", "30", "paper30_", 1);
+}
+
+#[test]
+fn bad_config_starts_no_process() {
+    let tmp = tempfile::tempdir().unwrap();
+    let inst = instance("badcfg");
+    let text = std::fs::read_to_string(repo().join("config/sitl.toml"))
+        .unwrap()
+        .replace("mass_kg = 2.5", "mass_kg = -2.5");
+    let bad = tmp.path().join("bad_mass.toml");
+    std::fs::write(&bad, text).unwrap();
+    let out = tmp.path().join("run");
+    let o = fly(&bad, &out, &inst, &[]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("bad_mass.toml"), "{stderr}");
+    assert!(stderr.contains("vehicle.mass_kg"), "{stderr}");
+    assert!(!out.exists(), "a run folder was created for a bad config");
+    assert!(processes_mentioning(&inst).is_empty());
+    assert!(!String::from_utf8_lossy(&o.stdout).contains("processes (pid)"));
+
+    // A bad override is a bad config too.
+    let out2 = tmp.path().join("run2");
+    let o = fly(
+        &repo().join("config/paper.toml"),
+        &out2,
+        &inst,
+        &["--duration-s", "-1"],
+    );
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("scenario.duration_s"), "{stderr}");
+    assert!(!out2.exists());
+    assert!(processes_mentioning(&inst).is_empty());
+}

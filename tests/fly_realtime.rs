@@ -1,0 +1,158 @@
+//! `kestrel fly` in real time: config/sitl.toml converges, every process runs
+//! at its configured rate, nothing is left running afterwards; `kestrel goto`
+//! moves the vehicle; Ctrl-C (SIGINT to the launcher) stops the whole stack.
+//!
+//! The flights of this file run one at a time (a lock), so they do not
+//! disturb each other's rates on a small machine.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod fly_support;
+use fly_support::*;
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+#[test]
+fn realtime_sitl_converges_at_configured_rates_and_leaves_nothing() {
+    let _g = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("rt");
+    let inst = instance("rt20");
+    let o = fly(
+        &repo().join("config/sitl.toml"),
+        &out,
+        &inst,
+        &["--timing", "realtime", "--duration-s", "20"],
+    );
+    assert_ok(&o, "kestrel fly (realtime)");
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let s = summary_json(&out);
+    let err = s["final_position_error_norm_m"].as_f64().unwrap();
+    assert!(err < 0.2, "final position error {err} m >= 0.2 m\n{stdout}");
+    assert!((s["duration_s"].as_f64().unwrap() - 20.0).abs() < 1e-6);
+    for p in processes_json(&out) {
+        let cfg = p["configured_rate_hz"].as_f64().unwrap();
+        let got = p["achieved_rate_hz"]
+            .as_f64()
+            .unwrap_or_else(|| panic!("no achieved rate for {p}\n{stdout}"));
+        assert!(
+            (got - cfg).abs() <= 0.1 * cfg,
+            "{}: achieved {got} Hz, configured {cfg} Hz\n{stdout}",
+            p["name"]
+        );
+        assert_eq!(p["exit"], "exit status: 0", "{p}");
+    }
+    assert_nothing_left(&out, &inst);
+}
+
+/// Reads the launcher's stdout lines into a shared buffer.
+fn spawn_fly(extra: &[&str], out: &std::path::Path, inst: &str) -> (std::process::Child, std::sync::Arc<Mutex<String>>) {
+    let mut child = fly_cmd(&repo().join("config/sitl.toml"), out, inst, extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let text = std::sync::Arc::new(Mutex::new(String::new()));
+    let t = text.clone();
+    let stdout = child.stdout.take().unwrap();
+    std::thread::spawn(move || {
+        for l in BufReader::new(stdout).lines().map_while(Result::ok) {
+            let mut g = t.lock().unwrap();
+            g.push_str(&l);
+            g.push('\n');
+        }
+    });
+    (child, text)
+}
+
+fn wait_exit(child: &mut std::process::Child, timeout_s: u64) -> std::process::ExitStatus {
+    let t0 = Instant::now();
+    loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            return s;
+        }
+        if t0.elapsed() > Duration::from_secs(timeout_s) {
+            let _ = child.kill();
+            panic!("the launcher did not exit within {timeout_s} s");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn goto_moves_the_vehicle_to_the_new_setpoint() {
+    let _g = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("goto");
+    let inst = instance("goto");
+    let (mut child, text) = spawn_fly(&["--timing", "realtime", "--duration-s", "30"], &out, &inst);
+    wait_for(30.0, "the launcher to start the processes", || {
+        text.lock().unwrap().contains("processes (pid)")
+    });
+    // Bad requests are refused before anything is sent.
+    let bad = Command::new(kestrel_bin())
+        .args(["goto", "nan", "0", "0", "--instance", &inst])
+        .output()
+        .unwrap();
+    assert_eq!(bad.status.code(), Some(2), "{}", String::from_utf8_lossy(&bad.stderr));
+    let target = [2.0, -2.0, 1.5];
+    let o = Command::new(kestrel_bin())
+        .args(["goto", "2", "-2", "1.5", "--yaw-deg", "0", "--instance", &inst, "--timeout-s", "30"])
+        .output()
+        .unwrap();
+    assert_ok(&o, "kestrel goto");
+    assert!(String::from_utf8_lossy(&o.stdout).contains("applied"));
+    let status = wait_exit(&mut child, 120);
+    let stdout = text.lock().unwrap().clone();
+    assert!(status.success(), "{status}\n{stdout}");
+    let s = summary_json(&out);
+    let p = s["final_state"]["position_m"].as_array().unwrap();
+    let d: f64 = (0..3)
+        .map(|i| (p[i].as_f64().unwrap() - target[i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(d < 0.25, "final position {p:?} is {d} m from the goto target {target:?}\n{stdout}");
+    // The recorder follows the applied setpoint: its error is w.r.t. the new chi_d.
+    let err = s["final_position_error_norm_m"].as_f64().unwrap();
+    assert!((err - d).abs() < 1e-9, "{err} vs {d}");
+    assert_nothing_left(&out, &inst);
+}
+
+#[test]
+fn sigint_to_the_launcher_stops_the_whole_stack() {
+    let _g = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("int");
+    let inst = instance("sigint");
+    let (mut child, text) = spawn_fly(&["--timing", "realtime", "--duration-s", "120"], &out, &inst);
+    let log = out.join("stack.log");
+    wait_for(30.0, "the vehicle to be released", || {
+        std::fs::read_to_string(&log).is_ok_and(|l| l.contains("armed: the clock starts"))
+    });
+    assert_eq!(processes_mentioning(&inst).len(), 5); // launcher + 4
+    // SAFETY: plain kill(2) on our own child.
+    let rc = unsafe { libc_kill(child.id() as i32, 2) };
+    assert_eq!(rc, 0);
+    let status = wait_exit(&mut child, 60);
+    let stdout = text.lock().unwrap().clone();
+    assert!(status.success(), "{status}\n{stdout}");
+    assert!(stdout.contains("interrupted"), "{stdout}");
+    assert!(out.join("trajectory.csv").exists());
+    let l = std::fs::read_to_string(&log).unwrap();
+    let disarm = l.find("published the disarm command").expect("attitude disarmed");
+    let io_stop = l.find("stopped process=\"io\"").expect("io stopped");
+    assert!(disarm < io_stop, "io stopped before attitude disarmed:\n{l}");
+    assert_nothing_left(&out, &inst);
+}
+
+unsafe extern "C" {
+    #[link_name = "kill"]
+    fn libc_kill(pid: i32, sig: i32) -> i32;
+}
