@@ -15,7 +15,10 @@ fn lockstep_equals_sim(config: &str, duration: &str, name: &str, runs: usize) {
     let tmp = tempfile::tempdir().unwrap();
     let cfg = repo().join(config);
     let sim_out = tmp.path().join("sim");
-    assert_ok(&sim(&cfg, &sim_out, &["--duration-s", duration]), "kestrel sim");
+    assert_ok(
+        &sim(&cfg, &sim_out, &["--duration-s", duration]),
+        "kestrel sim",
+    );
     let want_csv = read(&sim_out.join("trajectory.csv"));
     let want_json = read(&sim_out.join("summary.json"));
     for run in 0..runs {

@@ -53,7 +53,11 @@ fn realtime_sitl_converges_at_configured_rates_and_leaves_nothing() {
 }
 
 /// Reads the launcher's stdout lines into a shared buffer.
-fn spawn_fly(extra: &[&str], out: &std::path::Path, inst: &str) -> (std::process::Child, std::sync::Arc<Mutex<String>>) {
+fn spawn_fly(
+    extra: &[&str],
+    out: &std::path::Path,
+    inst: &str,
+) -> (std::process::Child, std::sync::Arc<Mutex<String>>) {
     let mut child = fly_cmd(&repo().join("config/sitl.toml"), out, inst, extra)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -101,10 +105,26 @@ fn goto_moves_the_vehicle_to_the_new_setpoint() {
         .args(["goto", "nan", "0", "0", "--instance", &inst])
         .output()
         .unwrap();
-    assert_eq!(bad.status.code(), Some(2), "{}", String::from_utf8_lossy(&bad.stderr));
+    assert_eq!(
+        bad.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&bad.stderr)
+    );
     let target = [2.0, -2.0, 1.5];
     let o = Command::new(kestrel_bin())
-        .args(["goto", "2", "-2", "1.5", "--yaw-deg", "0", "--instance", &inst, "--timeout-s", "30"])
+        .args([
+            "goto",
+            "2",
+            "-2",
+            "1.5",
+            "--yaw-deg",
+            "0",
+            "--instance",
+            &inst,
+            "--timeout-s",
+            "30",
+        ])
         .output()
         .unwrap();
     assert_ok(&o, "kestrel goto");
@@ -118,7 +138,10 @@ fn goto_moves_the_vehicle_to_the_new_setpoint() {
         .map(|i| (p[i].as_f64().unwrap() - target[i]).powi(2))
         .sum::<f64>()
         .sqrt();
-    assert!(d < 0.25, "final position {p:?} is {d} m from the goto target {target:?}\n{stdout}");
+    assert!(
+        d < 0.25,
+        "final position {p:?} is {d} m from the goto target {target:?}\n{stdout}"
+    );
     // The recorder follows the applied setpoint: its error is w.r.t. the new chi_d.
     let err = s["final_position_error_norm_m"].as_f64().unwrap();
     assert!((err - d).abs() < 1e-9, "{err} vs {d}");
@@ -131,7 +154,11 @@ fn sigint_to_the_launcher_stops_the_whole_stack() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("int");
     let inst = instance("sigint");
-    let (mut child, text) = spawn_fly(&["--timing", "realtime", "--duration-s", "120"], &out, &inst);
+    let (mut child, text) = spawn_fly(
+        &["--timing", "realtime", "--duration-s", "120"],
+        &out,
+        &inst,
+    );
     let log = out.join("stack.log");
     wait_for(30.0, "the vehicle to be released", || {
         std::fs::read_to_string(&log).is_ok_and(|l| l.contains("armed: the clock starts"))
@@ -146,13 +173,59 @@ fn sigint_to_the_launcher_stops_the_whole_stack() {
     assert!(stdout.contains("interrupted"), "{stdout}");
     assert!(out.join("trajectory.csv").exists());
     let l = std::fs::read_to_string(&log).unwrap();
-    let disarm = l.find("published the disarm command").expect("attitude disarmed");
+    let disarm = l
+        .find("published the disarm command")
+        .expect("attitude disarmed");
     let io_stop = l.find("stopped process=\"io\"").expect("io stopped");
-    assert!(disarm < io_stop, "io stopped before attitude disarmed:\n{l}");
+    assert!(
+        disarm < io_stop,
+        "io stopped before attitude disarmed:\n{l}"
+    );
     assert_nothing_left(&out, &inst);
 }
 
 unsafe extern "C" {
     #[link_name = "kill"]
     fn libc_kill(pid: i32, sig: i32) -> i32;
+}
+
+#[test]
+fn a_process_that_dies_is_reported_and_the_stack_is_stopped() {
+    let _g = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("die");
+    let inst = instance("die");
+    let (mut child, text) = spawn_fly(
+        &["--timing", "realtime", "--duration-s", "120"],
+        &out,
+        &inst,
+    );
+    let log = out.join("stack.log");
+    wait_for(30.0, "the vehicle to be released", || {
+        std::fs::read_to_string(&log).is_ok_and(|l| l.contains("armed: the clock starts"))
+    });
+    let line = text.lock().unwrap().clone();
+    let pids = line
+        .lines()
+        .find(|l| l.contains("processes (pid)"))
+        .unwrap()
+        .to_string();
+    let vision: i32 = pids
+        .split("vision ")
+        .nth(1)
+        .and_then(|s| s.split(',').next())
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    // SAFETY: plain kill(2) of the vision child of our launcher.
+    assert_eq!(unsafe { libc_kill(vision, 9) }, 0);
+    let status = wait_exit(&mut child, 60);
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("process vision"), "{stderr}");
+    assert!(stderr.contains("exited early"), "{stderr}");
+    assert!(stderr.contains("signal: 9"), "{stderr}");
+    assert_nothing_left(&out, &inst);
 }

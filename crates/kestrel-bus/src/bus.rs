@@ -13,15 +13,22 @@ use iceoryx2::service::builder::publish_subscribe::{
 };
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use iceoryx2::service::static_config::messaging_pattern::MessagingPattern as StaticPattern;
+use crate::private_root::{
+    Owner, RootDirError, default_root_dir, effective_uid, global_mgmt_segment_path,
+    prepare_private_root,
+};
+use std::os::unix::fs::MetadataExt;
 use std::path::PathBuf;
 
 /// How a [`Bus`] is opened.
 ///
 /// `instance` selects a separate iceoryx2 namespace (file prefix
 /// `kestrel_<instance>_`): two stacks, or two parallel tests, with different
-/// instance names never see each other's topics. `root_dir`, when given,
-/// replaces iceoryx2's root path (default `/tmp/iceoryx2/`) so an instance
-/// can live in a private directory.
+/// instance names never see each other's topics. iceoryx2's root path
+/// (its node/service files and event sockets) is the instance's private
+/// directory: `root_dir` when given, else [`default_root_dir`]`(instance)`;
+/// either way it is created `0700` and checked by [`prepare_private_root`]
+/// before iceoryx2 uses it (see [`crate::private_root`]).
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct BusOptions {
     /// Instance name, 1–64 characters of `[A-Za-z0-9_-]`, e.g. `"kestrel"`
@@ -30,8 +37,10 @@ pub struct BusOptions {
     /// Name of this process's iceoryx2 node, e.g. `"attitude"` (shown by
     /// iceoryx2 tools and in cleanup logs).
     pub node_name: String,
-    /// Root directory of the instance's iceoryx2 files (created if missing);
-    /// `None` = iceoryx2's default root path.
+    /// Private root directory of the instance's iceoryx2 files (absolute;
+    /// created 0700 if missing, refused if owned by another user or open to
+    /// group/others); `None` = [`default_root_dir`]`(instance)`. Every process
+    /// of an instance must use the same directory.
     pub root_dir: Option<PathBuf>,
     /// Event mode: publishers made from this bus notify their topic's event
     /// service after every sample, and subscribers open it so a
@@ -42,7 +51,8 @@ pub struct BusOptions {
 }
 
 impl BusOptions {
-    /// Options for `instance` / `node_name`, default root, events off.
+    /// Options for `instance` / `node_name`, default private root
+    /// ([`default_root_dir`]), events off.
     pub fn new(instance: impl Into<String>, node_name: impl Into<String>) -> Self {
         Self {
             instance: instance.into(),
@@ -84,7 +94,29 @@ pub enum OpenError {
         /// iceoryx2's reason.
         reason: String,
     },
-    /// `root_dir` could not be created or is not a valid iceoryx2 path.
+    /// The private root directory is unsafe or could not be created (the
+    /// message names path, owner, mode and the fix).
+    #[error(transparent)]
+    PrivateRoot(#[from] RootDirError),
+    /// iceoryx2's global management segment of this instance (in
+    /// `/dev/shm`) belongs to another user, who can corrupt or remove it at
+    /// will (see SECURITY.md).
+    #[error(
+        "iceoryx2 global management segment {path:?} of bus instance {instance:?} is owned by {owner}, not by {expected} (mode {mode:04o}): another user created it first; remove it as root (`rm {path:?}`) and run the stack under its own user"
+    )]
+    ForeignGlobalSegment {
+        /// Instance name.
+        instance: String,
+        /// The segment's path.
+        path: PathBuf,
+        /// Who owns it.
+        owner: Owner,
+        /// Who Kestrel runs as.
+        expected: Owner,
+        /// Its permission bits.
+        mode: u32,
+    },
+    /// `root_dir` is not a valid iceoryx2 path.
     #[error("invalid bus root_dir {path:?}: {reason}")]
     RootDir {
         /// The rejected path.
@@ -184,15 +216,36 @@ impl Bus {
                 value: options.node_name.clone(),
                 reason: format!("{e:?}"),
             })?;
-        let node = NodeBuilder::new()
-            .name(&node_name)
-            .config(&config)
-            .create::<ipc::Service>()
-            .map_err(|e| OpenError::Node {
-                instance: options.instance.clone(),
-                node: options.node_name.clone(),
-                reason: format!("{e:?}"),
-            })?;
+        let prefix = format!("kestrel_{}_", options.instance);
+        check_global_segment_owner(&options.instance, &prefix)?;
+        let create = || {
+            NodeBuilder::new()
+                .name(&node_name)
+                .config(&config)
+                .create::<ipc::Service>()
+        };
+        let node = match create() {
+            Ok(n) => n,
+            Err(first) => {
+                // A corrupted global management segment (world-writable by
+                // iceoryx2's design) makes every node creation fail. It only
+                // holds a node counter used while a node is created, so when
+                // it is ours we remove it and try once more.
+                check_global_segment_owner(&options.instance, &prefix)?;
+                let removed = global_mgmt_segment_path(&prefix)
+                    .is_some_and(|p| std::fs::remove_file(&p).is_ok());
+                if removed {
+                    tracing::warn!(instance = %options.instance, error = ?first,
+                        "node creation failed; removed the instance's iceoryx2 global management segment (corrupted?) and retrying");
+                }
+                let retry = if removed { create() } else { Err(first) };
+                retry.map_err(|e| OpenError::Node {
+                    instance: options.instance.clone(),
+                    node: options.node_name.clone(),
+                    reason: format!("{e:?}"),
+                })?
+            }
+        };
         Ok(Bus {
             node,
             options: options.clone(),
@@ -445,22 +498,42 @@ fn instance_config(options: &BusOptions) -> Result<Config, OpenError> {
             value: inst.clone(),
             allowed: INSTANCE_ALLOWED,
         })?;
-    if let Some(dir) = &options.root_dir {
-        std::fs::create_dir_all(dir).map_err(|e| OpenError::RootDir {
-            path: dir.clone(),
-            reason: e.to_string(),
-        })?;
-        let mut s = dir.to_string_lossy().into_owned();
-        if !s.ends_with('/') {
-            s.push('/');
-        }
-        let path = Path::new(s.as_bytes()).map_err(|e| OpenError::RootDir {
-            path: dir.clone(),
-            reason: format!("{e:?}"),
-        })?;
-        config.global.set_root_path(&path);
+    let requested = options
+        .root_dir
+        .clone()
+        .unwrap_or_else(|| default_root_dir(inst));
+    let dir = prepare_private_root(&requested)?;
+    let mut s = dir.to_string_lossy().into_owned();
+    if !s.ends_with('/') {
+        s.push('/');
     }
+    let path = Path::new(s.as_bytes()).map_err(|e| OpenError::RootDir {
+        path: requested.clone(),
+        reason: format!("{e:?}"),
+    })?;
+    config.global.set_root_path(&path);
     Ok(config)
+}
+
+/// Refuse to run on a global management segment another user created.
+fn check_global_segment_owner(instance: &str, prefix: &str) -> Result<(), OpenError> {
+    let Some(path) = global_mgmt_segment_path(prefix) else {
+        return Ok(());
+    };
+    let Ok(meta) = std::fs::metadata(&path) else {
+        return Ok(());
+    };
+    let euid = effective_uid();
+    if meta.uid() != euid {
+        return Err(OpenError::ForeignGlobalSegment {
+            instance: instance.to_string(),
+            path,
+            owner: Owner::from_uid(meta.uid()),
+            expected: Owner::from_uid(euid),
+            mode: meta.mode() & 0o7777,
+        });
+    }
+    Ok(())
 }
 
 fn cleanup_dead_nodes(config: &Config, instance: &str) -> CleanupReport {
@@ -506,6 +579,16 @@ mod tests {
         }
         let c = instance_config(&BusOptions::new("ok_1-2", "n")).unwrap();
         assert_eq!(c.global.prefix.as_bytes(), b"kestrel_ok_1-2_");
+    }
+
+    #[test]
+    fn default_root_dir_is_private_and_applied() {
+        let c = instance_config(&BusOptions::new("defroot_t", "n")).unwrap();
+        let dir = default_root_dir("defroot_t");
+        let want = format!("{}/", std::fs::canonicalize(&dir).unwrap().display());
+        assert_eq!(c.global.root_path().as_bytes(), want.as_bytes());
+        let m = std::fs::metadata(&dir).unwrap();
+        assert_eq!(m.mode() & 0o077, 0);
     }
 
     #[test]

@@ -39,6 +39,7 @@ pub mod baseline;
 pub mod bus;
 pub mod convert;
 pub mod msg;
+pub mod private_root;
 pub mod publisher;
 pub mod subscriber;
 pub mod time;
@@ -46,6 +47,7 @@ pub mod topic;
 pub mod wait;
 
 pub use bus::{Bus, BusOptions, CleanupReport, OpenError, TopicError};
+pub use private_root::{Owner, RootDirError, default_root_dir, prepare_private_root};
 pub use publisher::{Publisher, SendError};
 pub use subscriber::{ReceiveError, Subscriber};
 pub use time::{now_ns, termination_requested};

@@ -18,8 +18,9 @@ const PAPER: HoverGains = HoverGains {
 };
 
 fn poly_at(c: &[f64], z: Complex<f64>) -> Complex<f64> {
-    c.iter()
-        .fold(Complex::new(0.0, 0.0), |acc, &a| acc * z + Complex::new(a, 0.0))
+    c.iter().fold(Complex::new(0.0, 0.0), |acc, &a| {
+        acc * z + Complex::new(a, 0.0)
+    })
 }
 
 #[test]
@@ -98,7 +99,10 @@ fn epsilon_limit_agrees_with_routh_hurwitz() {
         .unwrap()
         .upper
         .unwrap();
-        assert!((by_eig - by_routh).abs() < 1e-5, "{kx} {k1}: {by_eig} vs {by_routh}");
+        assert!(
+            (by_eig - by_routh).abs() < 1e-5,
+            "{kx} {k1}: {by_eig} vs {by_routh}"
+        );
         // The critical mode crosses the imaginary axis there.
         let sa = |e| spectral_abscissa(&hover_matrix(&g.with_epsilon(e), None));
         assert!(sa(by_eig * 0.999) < 0.0 && sa(by_eig * 1.001) > 0.0);
@@ -109,7 +113,8 @@ fn epsilon_limit_agrees_with_routh_hurwitz() {
 fn slow_modes_tend_to_a_as_epsilon_vanishes() {
     // Singular perturbation: for ε → 0 the slowest modes are those of A (21)–(22).
     let sa_a = spectral_abscissa(&closed_loop_a(PAPER.kx, PAPER.k1));
-    let err = |e: f64| (spectral_abscissa(&hover_matrix(&PAPER.with_epsilon(e), None)) - sa_a).abs();
+    let err =
+        |e: f64| (spectral_abscissa(&hover_matrix(&PAPER.with_epsilon(e), None)) - sa_a).abs();
     assert!(err(1e-3) < 1e-3, "{}", err(1e-3));
     assert!(err(1e-3) < err(1e-2) && err(1e-2) < err(1e-1));
 }

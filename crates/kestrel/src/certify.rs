@@ -345,9 +345,9 @@ fn bound_section(cfg: &StackConfig) -> BoundSection {
     let q_identity = bound_for_q_scale(&inputs, 1.0).map(|r| bound_at_q(cfg, &inputs, &r));
     let q_optimal = optimise_q_scale(&inputs).map(|r| bound_at_q(cfg, &inputs, &r));
     let epsilon_star = q_optimal.as_ref().map_or(0.0, |b| b.epsilon_star);
-    let region_of_attraction_possible = q_identity.as_ref().is_some_and(|b| {
-        b.v_max > b.s0 && b.l0 < 4.0 * inputs.l * (1.0 - b.s0 / b.v_max)
-    });
+    let region_of_attraction_possible = q_identity
+        .as_ref()
+        .is_some_and(|b| b.v_max > b.s0 && b.l0 < 4.0 * inputs.l * (1.0 - b.s0 / b.v_max));
     let mg = inputs.mass_kg * inputs.gravity_mps2;
     BoundSection {
         thrust_margin_n: inputs.thrust_margin_n,
@@ -394,10 +394,8 @@ fn hover_section(cfg: &StackConfig) -> HoverSection {
         spectral_abscissa_per_s: sa,
         stable: sa < 0.0,
         epsilon_max,
-        stable_for_all_epsilon_up_to_1: matches!(
-            wide,
-            Some(EpsilonMargins { lower: None, .. })
-        ) && epsilon_max.is_none(),
+        stable_for_all_epsilon_up_to_1: matches!(wide, Some(EpsilonMargins { lower: None, .. }))
+            && epsilon_max.is_none(),
         epsilon_limit,
     }
 }
@@ -476,7 +474,10 @@ fn deployed_section(cfg: &StackConfig, margins: bool) -> anyhow::Result<Deployed
         })
     };
     let latency_cap = cap
-        .min(t.camera_period_ticks.saturating_mul(LATENCY_SEARCH_MAX_PERIODS))
+        .min(
+            t.camera_period_ticks
+                .saturating_mul(LATENCY_SEARCH_MAX_PERIODS),
+        )
         .max(t.camera_latency_ticks);
     out.max_camera_latency_ticks =
         largest_stable_integer(with_latency, t.camera_latency_ticks, latency_cap);
@@ -650,7 +651,11 @@ pub fn render_text(origin: &str, r: &CertifyReport) -> String {
     let _ = writeln!(
         o,
         "  epsilon limit: {}",
-        match (h.epsilon_max, h.stable_for_all_epsilon_up_to_1, h.epsilon_limit) {
+        match (
+            h.epsilon_max,
+            h.stable_for_all_epsilon_up_to_1,
+            h.epsilon_limit
+        ) {
             (Some(e), _, _) => format!("stable up to epsilon = {e:.4}"),
             (None, true, Some(l)) => format!(
                 "stable for every epsilon in (0, 1] (first instability at epsilon = {l:.4}, outside the configurable range)"
@@ -684,17 +689,27 @@ pub fn render_text(origin: &str, r: &CertifyReport) -> String {
         let _ = writeln!(
             o,
             "  epsilon: stable from {} to {}",
-            d.epsilon_min.map_or("1e-3 (or below)".to_string(), |e| format!("{e:.4}")),
-            d.epsilon_max.map_or("1 (or above)".to_string(), |e| format!("{e:.4}"))
+            d.epsilon_min
+                .map_or("1e-3 (or below)".to_string(), |e| format!("{e:.4}")),
+            d.epsilon_max
+                .map_or("1 (or above)".to_string(), |e| format!("{e:.4}"))
         );
         let _ = writeln!(
             o,
             "  largest stable guidance period: {}{} ticks ({}); largest stable camera latency: {}{} ticks ({})",
-            if d.max_guidance_period_at_search_limit { ">= " } else { "" },
+            if d.max_guidance_period_at_search_limit {
+                ">= "
+            } else {
+                ""
+            },
             d.max_guidance_period_ticks
                 .map_or("-".to_string(), |p| p.to_string()),
             opt_f(d.max_guidance_period_s, " s"),
-            if d.max_camera_latency_at_search_limit { ">= " } else { "" },
+            if d.max_camera_latency_at_search_limit {
+                ">= "
+            } else {
+                ""
+            },
             d.max_camera_latency_ticks
                 .map_or("-".to_string(), |p| p.to_string()),
             opt_f(d.max_camera_latency_s, " s"),

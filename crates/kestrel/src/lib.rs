@@ -12,6 +12,7 @@ pub mod certify;
 pub mod cmd;
 pub mod plot;
 pub mod process;
+pub mod report;
 
 /// A bad command-line argument detected after parsing (exit code [`EXIT_CONFIG`]).
 #[derive(Debug, Clone, PartialEq, Eq)]

@@ -23,6 +23,8 @@ enum Command {
     Certify(kestrel::certify::CertifyArgs),
     /// Draw the paper's Figures 2-4 (PNG and SVG) from a run folder.
     Plot(kestrel::plot::PlotArgs),
+    /// Regenerate docs/paper-reproduction.md and its figures.
+    Report(kestrel::report::ReportArgs),
     /// Run one flight process (multi-call form used by `kestrel fly`).
     #[command(hide = true)]
     Process(kestrel::process::ProcessCmd),
@@ -44,6 +46,7 @@ fn main() -> ExitCode {
         Command::Goto(args) => kestrel::cmd::goto::run(&args),
         Command::Certify(args) => kestrel::certify::run(&args),
         Command::Plot(args) => kestrel::plot::run(&args),
+        Command::Report(args) => kestrel::report::run(&args),
         Command::Process(p) => {
             return kestrel::process::exit_with(p.role, kestrel::process::run(p.role, &p.args));
         }

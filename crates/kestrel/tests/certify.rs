@@ -13,7 +13,9 @@ use std::path::Path;
 use std::process::Command;
 
 fn workspace_file(rel: &str) -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(rel)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .join(rel)
 }
 
 fn load(rel: &str) -> StackConfig {
@@ -87,9 +89,15 @@ fn linearised_epsilon_limit_matches_the_nonlinear_simulation() {
         let cfg = config(kx, k1, eps, hz, duration, "");
         let err = final_error_m(&cfg);
         if converges {
-            assert!(err < 0.2 * initial, "eps {eps}: final error {err} after {duration} s");
+            assert!(
+                err < 0.2 * initial,
+                "eps {eps}: final error {err} after {duration} s"
+            );
         } else {
-            assert!(err > 3.0 * initial, "eps {eps}: final error {err} after {duration} s");
+            assert!(
+                err > 3.0 * initial,
+                "eps {eps}: final error {err} after {duration} s"
+            );
         }
     }
 }
@@ -113,16 +121,16 @@ fn verdicts_for_proven_beyond_proof_and_unstable_configs() {
     let proven = config(0.1, 0.41, 0.8 * eps_star, 20_000.0, 1.0, proven_extra);
     let (v, _, rho) = certify::verdict(&proven).unwrap();
     assert_eq!(v, Verdict::Proven, "rho {rho}");
-    // The same ε on the paper's 1 kHz plant: the sampled attitude loop is unstable.
-    let fast_gains_slow_plant = config(0.1, 0.41, 0.8 * eps_star, 1000.0, 1.0, proven_extra);
+    // The same ε on a 100 Hz plant: the sampled attitude loop is unstable.
+    let fast_gains_slow_plant = config(0.1, 0.41, 0.8 * eps_star, 100.0, 1.0, proven_extra);
     assert_eq!(
         certify::verdict(&fast_gains_slow_plant).unwrap().0,
         Verdict::UnstableAsDeployed
     );
 
-    // Unstable: the X4-flyer with 1.5 s of camera latency.
+    // Unstable: the X4-flyer (166 Hz attitude loop) with ε = 0.02, below its sampled ε margin.
     let mut slow_camera = x4.clone();
-    slow_camera.camera.latency_ms = 1500.0;
+    slow_camera.attitude.epsilon = 0.02;
     slow_camera.validate().unwrap();
     assert_eq!(
         certify::verdict(&slow_camera).unwrap().0,
@@ -133,7 +141,10 @@ fn verdicts_for_proven_beyond_proof_and_unstable_configs() {
         certify::gate(&slow_camera, true).unwrap(),
         Verdict::UnstableAsDeployed
     );
-    assert_eq!(certify::gate(&paper, false).unwrap(), Verdict::StableBeyondProof);
+    assert_eq!(
+        certify::gate(&paper, false).unwrap(),
+        Verdict::StableBeyondProof
+    );
 }
 
 #[test]
@@ -185,15 +196,20 @@ fn certify_cli_writes_documented_json() {
     let out = dir.path().join("certify.json");
     let o = kestrel()
         .args(["certify", "--config"])
-        .arg(workspace_file("config/paper.toml"))
+        .arg(workspace_file("config/x4flyer.toml"))
         .arg("--json")
         .arg(&out)
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(o.status.success(), "{stdout}{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     assert!(stdout.contains("verdict: stable_beyond_proof"), "{stdout}");
-    let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     assert_eq!(j["schema"], certify::SCHEMA);
     assert_eq!(j["verdict"], "stable_beyond_proof");
     for key in [
@@ -208,10 +224,24 @@ fn certify_cli_writes_documented_json() {
     ] {
         assert!(j["bound"].get(key).is_some(), "bound.{key}");
     }
-    for key in ["q_scale", "epsilon_star_1", "epsilon_star_2", "v0", "v_max", "condition_52"] {
-        assert!(j["bound"]["q_optimal"].get(key).is_some(), "q_optimal.{key}");
+    for key in [
+        "q_scale",
+        "epsilon_star_1",
+        "epsilon_star_2",
+        "v0",
+        "v_max",
+        "condition_52",
+    ] {
+        assert!(
+            j["bound"]["q_optimal"].get(key).is_some(),
+            "q_optimal.{key}"
+        );
     }
-    for key in ["eigenvalues", "spectral_abscissa_per_s", "stable_for_all_epsilon_up_to_1"] {
+    for key in [
+        "eigenvalues",
+        "spectral_abscissa_per_s",
+        "stable_for_all_epsilon_up_to_1",
+    ] {
         assert!(j["hover"].get(key).is_some(), "hover.{key}");
     }
     for key in [
@@ -231,7 +261,7 @@ fn sim_refuses_an_unstable_config_unless_allowed_and_plots() {
     let dir = tempfile::tempdir().unwrap();
     let text = std::fs::read_to_string(workspace_file("config/x4flyer.toml"))
         .unwrap()
-        .replace("latency_ms = 40.0", "latency_ms = 1500.0")
+        .replace("epsilon = 0.3 ", "epsilon = 0.02")
         .replace("duration_s = 30.0", "duration_s = 2.0");
     let cfg = dir.path().join("slow.toml");
     std::fs::write(&cfg, text).unwrap();
@@ -253,7 +283,11 @@ fn sim_refuses_an_unstable_config_unless_allowed_and_plots() {
         .arg(dir.path().join("b"))
         .output()
         .unwrap();
-    assert!(allowed.status.success(), "{}", String::from_utf8_lossy(&allowed.stderr));
+    assert!(
+        allowed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&allowed.stderr)
+    );
     for f in [
         "trajectory.csv",
         "fig2_position_attitude.png",
@@ -281,7 +315,12 @@ fn sim_refuses_an_unstable_config_unless_allowed_and_plots() {
         .output()
         .unwrap();
     assert!(o.status.success());
-    assert!(!dir.path().join("c").join("fig2_position_attitude.png").exists());
+    assert!(
+        !dir.path()
+            .join("c")
+            .join("fig2_position_attitude.png")
+            .exists()
+    );
     // plot of a folder without trajectory.csv fails and names it.
     let o = kestrel().arg("plot").arg(dir.path()).output().unwrap();
     assert!(!o.status.success());

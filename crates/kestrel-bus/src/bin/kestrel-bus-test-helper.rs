@@ -10,6 +10,8 @@
 //! - `wait-event` / `wait-poll`: subscribe to `imu`, print `waiting`, block
 //!   up to 60 s and print `ready <stamp>`, `timeout` or `terminated`.
 //! - `old-imu`: subscribe to `imu` with an older message type; print `ready`.
+//! - `try-open`: open the bus (events off) and print `opened` or
+//!   `open-error <message>`, then exit.
 //!
 //! Exits on stdin EOF, and after 120 s in any case (so a broken test never
 //! leaves it behind).
@@ -77,6 +79,13 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let (instance, role) = (&args[1], args[2].as_str());
     let events = role == "wait-event" || role == "publish-event";
+    if role == "try-open" {
+        match Bus::open(&BusOptions::new(instance.as_str(), role)) {
+            Ok(_) => say("opened"),
+            Err(e) => say(&format!("open-error {e}")),
+        }
+        return;
+    }
     let bus = Bus::open(&BusOptions::new(instance.as_str(), role).with_events(events)).unwrap();
     match role {
         "echo-all" => {

@@ -30,8 +30,25 @@ pub const HOVER_STATES: usize = 15;
 pub const HOVER_STATES_LAG: usize = 19;
 /// State names of the hover model, in order (the last four only with actuator lag).
 pub const HOVER_STATE_NAMES: [&str; HOVER_STATES_LAG] = [
-    "xi1", "xi2", "xi3", "v1", "v2", "v3", "alpha1", "alpha2", "alpha3", "theta1", "theta2",
-    "theta3", "omega1", "omega2", "omega3", "dT_over_m", "u1", "u2", "u3",
+    "xi1",
+    "xi2",
+    "xi3",
+    "v1",
+    "v2",
+    "v3",
+    "alpha1",
+    "alpha2",
+    "alpha3",
+    "theta1",
+    "theta2",
+    "theta3",
+    "omega1",
+    "omega2",
+    "omega3",
+    "dT_over_m",
+    "u1",
+    "u2",
+    "u3",
 ];
 
 /// Gains and constants of the linearised loop.
@@ -131,7 +148,9 @@ pub fn hover_matrix(g: &HoverGains, actuator_lag_s: Option<f64>) -> DMatrix<f64>
     a[(4, 9)] = gr;
     match actuator_lag_s {
         None => {
-            let r: Vec<Vec<f64>> = (0..4).map(|k| cmd.row(k).iter().copied().collect()).collect();
+            let r: Vec<Vec<f64>> = (0..4)
+                .map(|k| cmd.row(k).iter().copied().collect())
+                .collect();
             apply(&mut a, &r[0], [&r[1], &r[2], &r[3]]);
         }
         Some(tau) => {
@@ -156,14 +175,7 @@ pub fn hover_matrix(g: &HoverGains, actuator_lag_s: Option<f64>) -> DMatrix<f64>
 #[must_use]
 pub fn horizontal_polynomial(g: &HoverGains) -> [f64; 6] {
     let (c1, c0) = g.attitude_coefficients();
-    [
-        1.0,
-        c1 + 1.0,
-        c0 + c1,
-        c0,
-        c0 * (g.kx + g.k1),
-        c0 * g.kx,
-    ]
+    [1.0, c1 + 1.0, c0 + c1, c0, c0 * (g.kx + g.k1), c0 * g.kx]
 }
 
 /// `true` when the real polynomial (highest degree first, leading coefficient > 0) is Hurwitz,

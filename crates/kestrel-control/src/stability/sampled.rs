@@ -118,7 +118,10 @@ impl LoopTiming {
             && self.step_s > 0.0
             && self.imu_period_ticks > 0
             && self.camera_period_ticks > 0
-            && !matches!(self.guidance, GuidanceSchedule::FixedRate { period_ticks: 0 })
+            && !matches!(
+                self.guidance,
+                GuidanceSchedule::FixedRate { period_ticks: 0 }
+            )
     }
 }
 

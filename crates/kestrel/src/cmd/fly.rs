@@ -69,6 +69,11 @@ pub struct FlyArgs {
     /// Do not render the figures at the end.
     #[arg(long)]
     pub no_plot: bool,
+    /// Also write the lockstep acks (4 per tick) to flight.mcap. Off by
+    /// default: they are pure synchronisation (the recorder still drains and
+    /// counts them) and would be ~40 % of a lockstep log's messages.
+    #[arg(long)]
+    pub log_acks: bool,
     /// Grace period between SIGTERM and SIGKILL when stopping a process, ms.
     #[arg(long, value_name = "MS", default_value_t = 3000)]
     pub grace_ms: u64,
@@ -211,7 +216,11 @@ fn spawn(
     if let Some(o) = child.stdout.take() {
         readers.push(collect(log.clone(), role.name(), o));
     }
-    log_line(log, "launcher", &format!("started {} pid {pid}", role.name()));
+    log_line(
+        log,
+        "launcher",
+        &format!("started {} pid {pid}", role.name()),
+    );
     Ok(Proc {
         role,
         child,
@@ -275,6 +284,8 @@ struct Rec {
     newest_setpoint: Option<AttitudeSetpoint>,
     chi_d: [f64; 3],
     statuses: HashMap<u32, ProcessStatus>,
+    log_acks: bool,
+    acks_seen: u64,
 }
 
 /// A sample on its way to the flight log (copied out of shared memory).
@@ -290,6 +301,18 @@ enum Logged {
     Ack(LockstepAck),
 }
 
+/// Give the calling thread the lowest CPU priority (nice 19): the flight-log
+/// writer must never take CPU from the flight processes; it catches up when
+/// they wait and after the flight. Best effort.
+fn lower_thread_priority() {
+    // SAFETY: setpriority with PRIO_PROCESS and who = 0 changes the nice value
+    // of the calling thread only (Linux threads are tasks); no memory effects.
+    let rc = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 19) };
+    if rc != 0 {
+        tracing::debug!("cannot lower the flight-log writer's priority");
+    }
+}
+
 /// The flight-log writer thread: serialises (JSON) and writes MCAP chunks off
 /// the launcher's drain loop, so draining — and with it io's flow control in
 /// lockstep — never waits for serialisation. Returns the recorder's stats.
@@ -298,6 +321,7 @@ fn spawn_writer(
     rx: mpsc::Receiver<Vec<Logged>>,
 ) -> std::thread::JoinHandle<Result<kestrel_recorder::RecorderStats, String>> {
     std::thread::spawn(move || {
+        lower_thread_priority();
         for batch in rx {
             for m in &batch {
                 let r = match m {
@@ -319,7 +343,11 @@ fn spawn_writer(
 }
 
 impl Rec {
-    fn open(bus: &Bus, cfg: &StackConfig, log_tx: mpsc::Sender<Vec<Logged>>) -> anyhow::Result<Self> {
+    fn open(
+        bus: &Bus,
+        cfg: &StackConfig,
+        log_tx: mpsc::Sender<Vec<Logged>>,
+    ) -> anyhow::Result<Self> {
         let mut acks = Vec::new();
         for r in ["vision", "guidance", "attitude"] {
             acks.push(
@@ -338,8 +366,7 @@ impl Rec {
             setpoint: bus.subscriber_with_buffer(AttitudeSetpoint::QOS.max_buffer)?,
             command: bus.subscriber_with_buffer(ActuatorCommand::QOS.max_buffer)?,
             request: bus.subscriber_with_buffer(PositionSetpoint::QOS.max_buffer)?,
-            applied: bus
-                .subscriber_on_with_buffer("applied", PositionSetpoint::QOS.max_buffer)?,
+            applied: bus.subscriber_on_with_buffer("applied", PositionSetpoint::QOS.max_buffer)?,
             status: bus.subscriber_with_buffer(ProcessStatus::QOS.max_buffer)?,
             acks,
             log_tx: Some(log_tx),
@@ -352,6 +379,8 @@ impl Rec {
             newest_setpoint: None,
             chi_d: [sp.x, sp.y, sp.z],
             statuses: HashMap::new(),
+            log_acks: false,
+            acks_seen: 0,
         })
     }
 
@@ -419,7 +448,10 @@ impl Rec {
         }
         for i in 0..self.acks.len() {
             while let Some(m) = self.acks[i].receive()? {
-                self.log(Logged::Ack(m));
+                self.acks_seen += 1;
+                if self.log_acks {
+                    self.log(Logged::Ack(m));
+                }
             }
         }
         self.send_batch();
@@ -461,10 +493,7 @@ fn progress_line(rec: &Rec, cfg: &StackConfig) -> String {
     let err = rec
         .error_norm()
         .map_or_else(|| "-".to_string(), |e| format!("{e:.3}"));
-    let mut s = format!(
-        "t {t:7.2}/{:.1} s  |xi| {err} m ",
-        cfg.scenario.duration_s
-    );
+    let mut s = format!("t {t:7.2}/{:.1} s  |xi| {err} m ", cfg.scenario.duration_s);
     let mut worst = 0u64;
     for r in [Role::Io, Role::Attitude, Role::Guidance, Role::Vision] {
         match rec.statuses.get(&r.id()) {
@@ -509,14 +538,23 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
             .with_context(|| format!("cannot create {}", run_dir.stack_log().display()))?,
         tails: HashMap::new(),
     }));
-    let bus = Bus::open(&BusOptions::new(instance.clone(), "launcher").with_events(bus_events(&cfg)))
-        .context("cannot open the bus")?;
+    let bus =
+        Bus::open(&BusOptions::new(instance.clone(), "launcher").with_events(bus_events(&cfg)))
+            .context("cannot open the bus")?;
     // After Bus::open: iceoryx2 installs its own handler first (see kestrel-rt).
     let shutdown = kestrel_rt::ShutdownFlag::install()?;
-    let mcap = FlightRecorder::create(run_dir.flight_mcap(), RecorderOptions::default())?;
+    // lz4: the cheapest compression, so the log keeps up with lockstep flights.
+    let mcap = FlightRecorder::create(
+        run_dir.flight_mcap(),
+        RecorderOptions {
+            compression: kestrel_recorder::Compression::Lz4,
+            ..RecorderOptions::default()
+        },
+    )?;
     let (log_tx, log_rx) = mpsc::channel();
     let writer = spawn_writer(mcap, log_rx);
     let mut rec = Rec::open(&bus, &cfg, log_tx)?;
+    rec.log_acks = args.log_acks;
     let mut rec_ack: Publisher<LockstepAck> = bus.publisher_on("recorder")?;
     let mut my_status: Publisher<ProcessStatus> = bus.publisher()?;
     let mut announce = |now: u64, m: u32| {
@@ -690,7 +728,11 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
                 log_line(
                     &log,
                     "launcher",
-                    &format!("{} did not stop within {} ms: SIGKILL", role.name(), args.grace_ms),
+                    &format!(
+                        "{} did not stop within {} ms: SIGKILL",
+                        role.name(),
+                        args.grace_ms
+                    ),
                 );
                 let _ = kestrel_rt::kill_process_group(pid, kestrel_rt::SIGKILL);
                 p.status = p.child.wait().ok();
@@ -744,7 +786,10 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
     let mcap_stats = match writer.join() {
         Ok(Ok(st)) => Some(st),
         Ok(Err(e)) => {
-            eprintln!("warning: flight log {}: {e}", run_dir.flight_mcap().display());
+            eprintln!(
+                "warning: flight log {}: {e}",
+                run_dir.flight_mcap().display()
+            );
             None
         }
         Err(_) => {
@@ -775,10 +820,7 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
         "  flew {:.3} s of simulated time{} ({total_s:.2} s wall for the whole command)",
         s.duration_s,
         match flight_s {
-            Some(f) if f > 0.0 => format!(
-                " in {f:.3} s wall: {:.1}x real time",
-                s.duration_s / f
-            ),
+            Some(f) if f > 0.0 => format!(" in {f:.3} s wall: {:.1}x real time", s.duration_s / f),
             _ => String::new(),
         }
     );
@@ -811,10 +853,12 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
     let lost = rec.lost();
     if let Some(st) = &mcap_stats {
         println!(
-            "  flight log {} ({} messages, {} lost by the recorder)",
+            "  flight log {} ({} messages, {} lost by the recorder; {} lockstep acks {})",
             run_dir.flight_mcap().display(),
             st.total_messages,
-            lost
+            lost,
+            rec.acks_seen,
+            if rec.log_acks { "logged" } else { "drained, not logged" }
         );
     }
     println!(

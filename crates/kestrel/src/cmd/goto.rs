@@ -24,7 +24,12 @@ pub struct GotoArgs {
     #[arg(allow_negative_numbers = true, value_name = "Z")]
     pub z: f64,
     /// Desired yaw ψd, degrees (wrapped into (−180, 180]).
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true, value_name = "PSI")]
+    #[arg(
+        long,
+        default_value_t = 0.0,
+        allow_negative_numbers = true,
+        value_name = "PSI"
+    )]
     pub yaw_deg: f64,
     /// Bus instance of the running stack (default: `stack.instance` of --config).
     #[arg(long, value_name = "NAME")]
@@ -44,7 +49,9 @@ pub struct GotoArgs {
 pub fn validate(a: &GotoArgs) -> anyhow::Result<()> {
     for (name, v) in [("X", a.x), ("Y", a.y), ("Z", a.z)] {
         if !v.is_finite() || v.abs() > MAX_ABS_POSITION_M {
-            bail!("goto: {name} = {v}: must be a finite number of metres with |{name}| <= {MAX_ABS_POSITION_M}");
+            bail!(
+                "goto: {name} = {v}: must be a finite number of metres with |{name}| <= {MAX_ABS_POSITION_M}"
+            );
         }
     }
     if !a.yaw_deg.is_finite() || a.yaw_deg.abs() > 3600.0 {

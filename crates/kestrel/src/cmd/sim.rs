@@ -115,7 +115,10 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
     );
     if !args.no_plot {
         let figures = crate::plot::render(&args.out, None)?;
-        println!("  wrote {} figures (Figures 2-4, PNG and SVG)", figures.len());
+        println!(
+            "  wrote {} figures (Figures 2-4, PNG and SVG)",
+            figures.len()
+        );
     }
     Ok(())
 }

@@ -12,8 +12,8 @@
 
 use super::{Ctx, poll_wait, wait_strategy};
 use anyhow::Context;
-use kestrel_bus::msg::{ActuatorCommand, AttitudeSetpoint, Header, ImuSample, LockstepAck, mode};
 use kestrel_bus::msg::process_id;
+use kestrel_bus::msg::{ActuatorCommand, AttitudeSetpoint, Header, ImuSample, LockstepAck, mode};
 use kestrel_bus::{Publisher, Subscriber, WaitOutcome, now_ns};
 use kestrel_nodes::AttitudeNode;
 

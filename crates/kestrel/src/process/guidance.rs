@@ -56,7 +56,8 @@ fn apply_requests(
         let ok = r.position_m.iter().all(|v| v.is_finite()) && r.yaw_rad.is_finite();
         if !ok {
             ctx.status.rejected += 1;
-            ctx.status.set_last("rejected a non-finite PositionSetpoint");
+            ctx.status
+                .set_last("rejected a non-finite PositionSetpoint");
             continue;
         }
         node.on_position_setpoint(&r);

@@ -23,8 +23,8 @@
 
 use super::{Ctx, poll_wait};
 use anyhow::{Context, bail};
-use kestrel_bus::msg::{ActuatorCommand, ImuSample, LockstepAck, PlantTruth, ProcessStatus, mode};
 use kestrel_bus::msg::process_id;
+use kestrel_bus::msg::{ActuatorCommand, ImuSample, LockstepAck, PlantTruth, ProcessStatus, mode};
 use kestrel_bus::{Publisher, Subscriber, Topic, now_ns};
 use kestrel_nodes::{IoBackend, IoSim};
 use kestrel_plant::ImuParams;

@@ -198,10 +198,7 @@ pub fn load_config(
         cfg.scenario.duration_s = d;
     }
     cfg.validate().map_err(|error| ConfigError::Invalid {
-        origin: format!(
-            "{} (with --instance/--timing/--duration-s)",
-            path.display()
-        ),
+        origin: format!("{} (with --instance/--timing/--duration-s)", path.display()),
         error,
     })?;
     Ok(cfg)
@@ -461,11 +458,7 @@ pub fn run(role: Role, args: &ProcessArgs) -> anyhow::Result<()> {
         ctx.status.set_last(&text);
     }
     ctx.status.publish(now_ns());
-    tracing::info!(
-        process = role.name(),
-        loops = ctx.status.loops,
-        "stopped"
-    );
+    tracing::info!(process = role.name(), loops = ctx.status.loops, "stopped");
     // Samples of a publisher that is gone are dropped from the subscribers'
     // queues: keep the ports alive briefly so the launcher (which drains
     // every 2 ms while stopping) receives the final status (best effort; the
