@@ -543,11 +543,16 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
             .context("cannot open the bus")?;
     // After Bus::open: iceoryx2 installs its own handler first (see kestrel-rt).
     let shutdown = kestrel_rt::ShutdownFlag::install()?;
-    // lz4: the cheapest compression, so the log keeps up with lockstep flights.
+    // Lockstep: lz4, the cheapest compression, so the log keeps up with a
+    // 20x+ flight (a 30 s paper flight is ~80 MB); realtime: zstd (smaller).
     let mcap = FlightRecorder::create(
         run_dir.flight_mcap(),
         RecorderOptions {
-            compression: kestrel_recorder::Compression::Lz4,
+            compression: if lockstep {
+                kestrel_recorder::Compression::Lz4
+            } else {
+                kestrel_recorder::Compression::Zstd
+            },
             ..RecorderOptions::default()
         },
     )?;
@@ -858,7 +863,11 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
             st.total_messages,
             lost,
             rec.acks_seen,
-            if rec.log_acks { "logged" } else { "drained, not logged" }
+            if rec.log_acks {
+                "logged"
+            } else {
+                "drained, not logged"
+            }
         );
     }
     println!(
