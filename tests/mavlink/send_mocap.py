@@ -11,7 +11,9 @@ FRD body; enu: x east, y north, z up, FLU body):
 
 With --hostile, after the poses it sends one each of: a truncated frame, a
 frame with a corrupted CRC, a pose from system id 99, a pose with NaN x, and a
-HEARTBEAT (unsupported). Answers TIMESYNC requests (tc1 = 0) with its own
+HEARTBEAT (unsupported). With --key-hex (64 hex digits) every MAVLink 2 frame
+is signed with that key (MAVLink 2 message signing, link id --link-id).
+Answers TIMESYNC requests (tc1 = 0) with its own
 monotonic clock when --timesync is given. Prints one JSON summary line.
 """
 import argparse
@@ -41,6 +43,8 @@ def main():
     ap.add_argument("--t0-us", type=int, default=1_000_000)
     ap.add_argument("--timesync", action="store_true")
     ap.add_argument("--hostile", action="store_true")
+    ap.add_argument("--key-hex", default=None, help="sign frames with this 32-byte key (hex)")
+    ap.add_argument("--link-id", type=int, default=0)
     args = ap.parse_args()
 
     if args.mavlink == 2:
@@ -52,6 +56,10 @@ def main():
     conn = mavutil.mavlink_connection(
         "udpout:%s:%d" % (args.host, args.port), dialect="common",
         source_system=args.sysid, source_component=args.compid)
+    if args.key_hex is not None:
+        if args.mavlink != 2:
+            sys.exit("signing needs MAVLink 2")
+        conn.setup_signing(bytes.fromhex(args.key_hex), sign_outgoing=True, link_id=args.link_id)
     mav = conn.mav
     m = mavutil.mavlink
     if args.msg == "odometry" and args.mavlink == 1:
@@ -127,7 +135,8 @@ def main():
         raw.sendto(pose_msg(args.count, x=float("nan")).pack(mav), dst)  # NaN
         raw.sendto(mav.heartbeat_encode(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(mav), dst)
         hostile = 5
-    print(json.dumps({"sent": args.count, "hostile": hostile, "timesync_answered": answered}))
+    print(json.dumps({"sent": args.count, "hostile": hostile, "timesync_answered": answered,
+                      "signed": args.key_hex is not None}))
 
 
 if __name__ == "__main__":

@@ -96,12 +96,33 @@ impl std::fmt::Debug for SigningKey {
 impl SigningKey {
     /// Read a key file: exactly 32 raw bytes, or 64 hex digits (surrounding
     /// whitespace ignored).
+    ///
+    /// The file must be protected like an SSH private key: no permission bit
+    /// for group or others (mode `0600` or `0400`) and owned by the effective
+    /// user or root; otherwise [`IngestError::KeyFileUnprotected`] (checked on
+    /// the opened file, so a swapped path cannot slip in between).
     pub fn from_file(path: impl AsRef<Path>) -> Result<Self, IngestError> {
+        use std::io::Read;
+        use std::os::unix::fs::MetadataExt;
         let path = path.as_ref();
-        let bytes = std::fs::read(path).map_err(|e| IngestError::KeyFile {
+        let io_err = |e: std::io::Error| IngestError::KeyFile {
             path: path.display().to_string(),
             reason: e.to_string(),
-        })?;
+        };
+        let mut file = std::fs::File::open(path).map_err(io_err)?;
+        let meta = file.metadata().map_err(io_err)?;
+        let mode = meta.mode() & 0o7777;
+        let euid = kestrel_bus::private_root::effective_uid();
+        if mode & 0o077 != 0 || (meta.uid() != euid && meta.uid() != 0) {
+            return Err(IngestError::KeyFileUnprotected {
+                path: path.display().to_string(),
+                mode,
+                owner_uid: meta.uid(),
+                euid,
+            });
+        }
+        let mut bytes = Vec::with_capacity(80);
+        file.take(4096).read_to_end(&mut bytes).map_err(io_err)?;
         Self::from_bytes(&bytes).ok_or_else(|| IngestError::KeyFile {
             path: path.display().to_string(),
             reason: "expected 32 raw bytes or 64 hex digits".into(),
@@ -298,6 +319,21 @@ pub enum IngestError {
         path: String,
         /// What went wrong.
         reason: String,
+    },
+    /// The key file is readable or writable by group/others, or owned by
+    /// another user (anyone who can read it can forge signed poses).
+    #[error(
+        "signing key file {path} has mode {mode:04o} and owner uid {owner_uid}: it must grant no access to group or others (0600 or 0400) and be owned by the user running Kestrel (uid {euid}) or root; fix: `chmod 600 {path}` (and `chown` it to that user), and replace the key if others may have read it"
+    )]
+    KeyFileUnprotected {
+        /// File path.
+        path: String,
+        /// Its permission bits.
+        mode: u32,
+        /// Its owner.
+        owner_uid: u32,
+        /// The effective uid of this process.
+        euid: u32,
     },
 }
 

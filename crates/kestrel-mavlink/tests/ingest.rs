@@ -602,9 +602,11 @@ fn signing_key_file_formats() {
     let dir = tempfile::tempdir().unwrap();
     let hex = dir.path().join("k.hex");
     std::fs::write(&hex, format!("{}\n", "0a".repeat(32))).unwrap();
+    set_mode(&hex, 0o600);
     assert_eq!(SigningKey::from_file(&hex).unwrap().0, [10u8; 32]);
     let bad = dir.path().join("bad");
     std::fs::write(&bad, "short").unwrap();
+    set_mode(&bad, 0o600);
     assert!(SigningKey::from_file(&bad).is_err());
     #[cfg(not(feature = "signing"))]
     {
@@ -614,5 +616,46 @@ fn signing_key_file_formats() {
             PoseIngest::new(c),
             Err(kestrel_mavlink::IngestError::SigningUnavailable)
         ));
+    }
+}
+
+fn set_mode(path: &std::path::Path, mode: u32) {
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(mode)).unwrap();
+}
+
+#[test]
+fn signing_key_file_readable_by_others_is_refused() {
+    use kestrel_mavlink::{IngestError, SigningKey};
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("k.bin");
+    std::fs::write(&raw, [3u8; 32]).unwrap();
+    for (mode, ok) in [
+        (0o600, true),
+        (0o400, true),
+        (0o644, false),
+        (0o640, false),
+        (0o604, false),
+        (0o660, false),
+        (0o602, false),
+    ] {
+        set_mode(&raw, mode);
+        match SigningKey::from_file(&raw) {
+            Ok(k) => {
+                assert!(ok, "mode {mode:o} accepted");
+                assert_eq!(k.0, [3u8; 32]);
+            }
+            Err(e) => {
+                assert!(!ok, "mode {mode:o} refused: {e}");
+                assert!(
+                    matches!(e, IngestError::KeyFileUnprotected { mode: m, .. } if m == mode),
+                    "{e}"
+                );
+                let text = e.to_string();
+                assert!(text.contains(&format!("{mode:04o}")), "{text}");
+                assert!(text.contains(&raw.display().to_string()), "{text}");
+                assert!(text.contains("chmod 600"), "{text}");
+            }
+        }
     }
 }

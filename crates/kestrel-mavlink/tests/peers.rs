@@ -154,6 +154,62 @@ fn pymavlink_mocap_v2_ned_with_hostile_packets() {
     }
 }
 
+/// MAVLink 2 signing against pymavlink: with a key configured (loaded from
+/// a 0600 key file), a sender without the key and one with another key are
+/// ignored and counted, one with the key is accepted.
+#[cfg(feature = "signing")]
+#[test]
+fn pymavlink_signing_unsigned_and_wrong_key_ignored_right_key_accepted() {
+    use std::os::unix::fs::PermissionsExt;
+    if !have_pymavlink() {
+        return;
+    }
+    let key_hex = "5e".repeat(16) + &"c7".repeat(16);
+    let dir = tempfile::tempdir().unwrap();
+    let key_file = dir.path().join("mavlink.key");
+    std::fs::write(&key_file, format!("{key_hex}\n")).unwrap();
+    std::fs::set_permissions(&key_file, std::fs::Permissions::from_mode(0o600)).unwrap();
+    let key = kestrel_mavlink::SigningKey::from_file(&key_file).unwrap();
+    let cfg = || {
+        let mut c = PoseIngestConfig::new(loopback());
+        c.allowed_system_ids = vec![1];
+        c.latency_ms = 5.0;
+        c.signing_key = Some(key.clone());
+        c
+    };
+    let base = ["--rate", "200", "--count", "20", "--msg", "att_pos_mocap"];
+
+    let (ingest, poses, summary) = run_sender(cfg(), &base);
+    assert_eq!(summary["signed"], false);
+    assert!(poses.is_empty());
+    assert_eq!(ingest.counters().accepted, 0);
+    assert_eq!(ingest.counters().bad_signature, 20);
+
+    let wrong = "00".repeat(31) + "01";
+    let mut args = base.to_vec();
+    args.extend(["--key-hex", wrong.as_str()]);
+    let (ingest, poses, summary) = run_sender(cfg(), &args);
+    assert_eq!(summary["signed"], true);
+    assert!(poses.is_empty());
+    assert_eq!(ingest.counters().bad_signature, 20);
+
+    let mut args = base.to_vec();
+    args.extend(["--key-hex", key_hex.as_str(), "--hostile"]);
+    let (ingest, poses, summary) = run_sender(cfg(), &args);
+    assert_eq!(summary["signed"], true);
+    check_poses(&poses, 20, WorldFrame::Ned);
+    let c = ingest.counters();
+    assert_eq!(c.accepted, 20);
+    // Hostile extras: the truncated frame and the corrupted CRC fail before
+    // the signature check; the pose from system 99 is unsigned (another
+    // MAVLink instance) and so is refused for its signature; the signed NaN
+    // pose and heartbeat fail later checks.
+    assert_eq!(
+        (c.truncated, c.bad_crc, c.bad_signature, c.bad_values, c.unsupported_message),
+        (1, 1, 1, 1, 1)
+    );
+}
+
 #[test]
 fn pymavlink_vision_estimate_v1_enu() {
     if !have_pymavlink() {
