@@ -22,12 +22,17 @@
 mod build;
 pub mod error;
 pub mod failsafe;
+pub mod links;
 mod validate;
 
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 pub use error::{ConfigError, FieldError};
+pub use links::{
+    PoseFrameSetting, PoseTimeSetting, TelemetrySection, VisionMavlinkSection, VisionReplaySection,
+    VisionSection, VisionSource,
+};
 pub use failsafe::{FailsafeSection, GeofenceSection, PoseGateSection, SafeOutput};
 pub use validate::{latency_ticks, period_ticks, step_ns_of};
 
@@ -76,6 +81,12 @@ pub struct StackConfig {
     /// `[pose_gate]`: pose validation before the position law. Default: see [`PoseGateSection`].
     #[serde(default)]
     pub pose_gate: PoseGateSection,
+    /// `[vision]`: pose source ("sim", "mavlink", "replay"). Default: sim.
+    #[serde(default)]
+    pub vision: VisionSection,
+    /// `[telemetry]`: MAVLink ground-station link. Default: off.
+    #[serde(default)]
+    pub telemetry: TelemetrySection,
 }
 
 /// `[certify]`: the constants the paper's stability proof (Section 6) leaves free.
@@ -375,6 +386,11 @@ pub struct StackSection {
     /// with an error, s (finite, > 0, ≤ 3600). Default 10.
     #[serde(default = "default_arm_timeout_s")]
     pub arm_timeout_s: f64,
+    /// Private root directory of this instance's iceoryx2 files (absolute;
+    /// created 0700 and checked by `kestrel_bus::prepare_private_root`).
+    /// Default: `kestrel_bus::default_root_dir(instance)`.
+    #[serde(default)]
+    pub root_dir: Option<std::path::PathBuf>,
 }
 
 fn default_arm_timeout_s() -> f64 {
@@ -397,6 +413,7 @@ impl Default for StackSection {
             wait_strategy: WaitStrategySetting::default(),
             spin_us: default_spin_us(),
             arm_timeout_s: default_arm_timeout_s(),
+            root_dir: None,
         }
     }
 }
@@ -417,6 +434,9 @@ pub struct ProcessesSection {
     /// `[processes.vision]`.
     #[serde(default)]
     pub vision: ProcessSection,
+    /// `[processes.telemetry]` (the optional MAVLink telemetry process).
+    #[serde(default)]
+    pub telemetry: ProcessSection,
 }
 
 /// OS settings of one process.

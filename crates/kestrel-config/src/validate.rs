@@ -408,6 +408,8 @@ impl StackConfig {
         process("attitude", &self.processes.attitude)?;
         process("guidance", &self.processes.guidance)?;
         process("vision", &self.processes.vision)?;
+        process("telemetry", &self.processes.telemetry)?;
+        self.validate_links()?;
 
         // The library crates' own checks (defence in depth; the checks above
         // should already have caught everything they reject).

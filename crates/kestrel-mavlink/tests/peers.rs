@@ -200,13 +200,14 @@ fn pymavlink_signing_unsigned_and_wrong_key_ignored_right_key_accepted() {
     check_poses(&poses, 20, WorldFrame::Ned);
     let c = ingest.counters();
     assert_eq!(c.accepted, 20);
-    // Hostile extras: the truncated frame and the corrupted CRC fail before
-    // the signature check; the pose from system 99 is unsigned (another
-    // MAVLink instance) and so is refused for its signature; the signed NaN
-    // pose and heartbeat fail later checks.
+    // Hostile extras: truncated (framing, before the signature); the
+    // "corrupted CRC" flips the last byte, which in a signed frame is part of
+    // the signature; the pose from system 99 comes from an unsigned MAVLink
+    // instance; the signed NaN pose fails the value check; the heartbeat is
+    // not a pose message (checked before the signature).
     assert_eq!(
         (c.truncated, c.bad_crc, c.bad_signature, c.bad_values, c.unsupported_message),
-        (1, 1, 1, 1, 1)
+        (1, 0, 2, 1, 1)
     );
 }
 

@@ -77,6 +77,9 @@ pub struct FlyArgs {
     /// Grace period between SIGTERM and SIGKILL when stopping a process, ms.
     #[arg(long, value_name = "MS", default_value_t = 3000)]
     pub grace_ms: u64,
+    /// Fly a config that `kestrel certify` finds unstable as deployed (for experiments).
+    #[arg(long)]
+    pub allow_unstable: bool,
 }
 
 /// Lines of each process's log kept for an early-exit report.
@@ -520,6 +523,8 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
         args.timing,
         args.duration_s,
     )?;
+    // The stability check (`kestrel certify`) runs before anything starts.
+    crate::certify::gate(&cfg, args.allow_unstable)?;
     let config_path = args
         .config
         .canonicalize()
