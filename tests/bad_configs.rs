@@ -13,15 +13,32 @@ use std::process::Command;
 /// list from (config path, output dir).
 type ArgsFn = fn(&Path, &Path) -> Vec<std::ffi::OsString>;
 
-const COMMANDS: &[(&str, ArgsFn)] = &[("sim", |config, out| {
-    vec![
-        "sim".into(),
-        "--config".into(),
-        config.into(),
-        "--out".into(),
-        out.into(),
-    ]
-})];
+const COMMANDS: &[(&str, ArgsFn)] = &[
+    ("sim", |config, out| {
+        vec![
+            "sim".into(),
+            "--config".into(),
+            config.into(),
+            "--out".into(),
+            out.into(),
+        ]
+    }),
+    // `kestrel fly` validates the whole config before starting any process:
+    // exit 2, the field named, and nothing written to the run folder (no
+    // stack.log: no process was spawned).
+    ("fly", |config, out| {
+        vec![
+            "fly".into(),
+            "--config".into(),
+            config.into(),
+            "--out".into(),
+            out.into(),
+            "--instance".into(),
+            format!("badcfg{}", std::process::id()).into(),
+            "--no-plot".into(),
+        ]
+    }),
+];
 
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

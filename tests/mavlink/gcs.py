@@ -7,6 +7,8 @@ arrive, then sends (to the address the vehicle's packets came from)
   3. COMMAND_LONG MAV_CMD_NAV_LAND,
   4. COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM arm,
   5. COMMAND_LONG MAV_CMD_DO_SET_SERVO (unsupported by Kestrel),
+(--listen-s S first counts every message type for S seconds, for rates;
+--land-delay S waits S seconds between 2. and 3.)
 and collects COMMAND_ACKs and STATUSTEXTs. Prints one JSON line with what it
 received; exits non-zero if the telemetry never arrived.
 """
@@ -30,6 +32,10 @@ def main():
     ap.add_argument("--z", type=float, default=-1.5)
     ap.add_argument("--yaw", type=float, default=0.5)
     ap.add_argument("--timeout", type=float, default=10.0)
+    ap.add_argument("--listen-s", type=float, default=0.0,
+                    help="after the first of each message, keep counting messages for S seconds (rates)")
+    ap.add_argument("--land-delay", type=float, default=0.0,
+                    help="seconds between the position target and the LAND command")
     args = ap.parse_args()
 
     conn = mavutil.mavlink_connection("udpin:127.0.0.1:%d" % args.port, dialect="common",
@@ -58,6 +64,15 @@ def main():
     if None in (out["heartbeat"], out["attitude"], out["position"], out["sys_status"]):
         print(json.dumps(out))
         sys.exit("telemetry did not arrive")
+    if args.listen_s > 0:
+        counts = {}
+        start = time.monotonic()
+        while time.monotonic() - start < args.listen_s:
+            msg = conn.recv_match(blocking=True, timeout=0.1)
+            if msg is not None:
+                counts[msg.get_type()] = counts.get(msg.get_type(), 0) + 1
+        out["counts"] = counts
+        out["listen_s"] = time.monotonic() - start
 
     ts, tc = args.target_system, args.target_component
     pos_yaw = (m.POSITION_TARGET_TYPEMASK_VX_IGNORE | m.POSITION_TARGET_TYPEMASK_VY_IGNORE |
@@ -69,6 +84,16 @@ def main():
     velocity = pos_yaw & ~m.POSITION_TARGET_TYPEMASK_VX_IGNORE
     conn.mav.set_position_target_local_ned_send(0, ts, tc, m.MAV_FRAME_LOCAL_NED, velocity,
                                                 args.x, args.y, args.z, 1, 0, 0, 0, 0, 0, args.yaw, 0)
+    if args.land_delay > 0:
+        end = time.monotonic() + args.land_delay
+        while time.monotonic() < end:  # keep draining (acks/statustext of the targets)
+            msg = conn.recv_match(type=["COMMAND_ACK", "STATUSTEXT"], blocking=True, timeout=0.1)
+            if msg is None:
+                continue
+            if msg.get_type() == "COMMAND_ACK":
+                out["acks"].append({"command": msg.command, "result": msg.result})
+            else:
+                out["statustext"].append({"severity": msg.severity, "text": msg.text})
     conn.mav.command_long_send(ts, tc, m.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0, 0)
     conn.mav.command_long_send(ts, tc, m.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     conn.mav.command_long_send(ts, tc, m.MAV_CMD_DO_SET_SERVO, 0, 1, 1500, 0, 0, 0, 0, 0)

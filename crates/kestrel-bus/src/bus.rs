@@ -1,6 +1,10 @@
 //! [`Bus`]: one per process; owns the iceoryx2 node of one Kestrel instance
 //! and hands out typed ports.
 
+use crate::private_root::{
+    Owner, RootDirError, default_root_dir, effective_uid, global_mgmt_segment_path,
+    prepare_private_root,
+};
 use crate::publisher::{Publisher, PublisherError};
 use crate::subscriber::{Subscriber, SubscriberError};
 use crate::topic::{Topic, service_name};
@@ -13,10 +17,6 @@ use iceoryx2::service::builder::publish_subscribe::{
 };
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use iceoryx2::service::static_config::messaging_pattern::MessagingPattern as StaticPattern;
-use crate::private_root::{
-    Owner, RootDirError, default_root_dir, effective_uid, global_mgmt_segment_path,
-    prepare_private_root,
-};
 use std::os::unix::fs::MetadataExt;
 use std::path::PathBuf;
 
@@ -515,7 +515,10 @@ fn instance_config(options: &BusOptions) -> Result<Config, OpenError> {
     Ok(config)
 }
 
-/// Refuse to run on a global management segment another user created.
+/// Refuse to run on a global management segment another user created, and
+/// remove ours when it is too short to hold iceoryx2's version word: iceoryx2
+/// 0.10 waits forever on a zero-length segment (its open loop retries
+/// `MappingSizeIsZero` without a timeout), and any local user may truncate it.
 fn check_global_segment_owner(instance: &str, prefix: &str) -> Result<(), OpenError> {
     let Some(path) = global_mgmt_segment_path(prefix) else {
         return Ok(());
@@ -524,6 +527,12 @@ fn check_global_segment_owner(instance: &str, prefix: &str) -> Result<(), OpenEr
         return Ok(());
     };
     let euid = effective_uid();
+    if meta.uid() == euid && meta.len() < 8 {
+        let removed = std::fs::remove_file(&path).is_ok();
+        tracing::warn!(instance, path = %path.display(), len = meta.len(), removed,
+            "iceoryx2 global management segment was truncated (by another user?); removed it so iceoryx2 recreates it");
+        return Ok(());
+    }
     if meta.uid() != euid {
         return Err(OpenError::ForeignGlobalSegment {
             instance: instance.to_string(),

@@ -246,6 +246,8 @@ pub mod process_id {
     pub const VISION: u32 = 3;
     /// The launcher / recorder.
     pub const LAUNCHER: u32 = 4;
+    /// The optional MAVLink telemetry / ground-station link process.
+    pub const TELEMETRY: u32 = 5;
     /// Human-readable name of a process id.
     pub fn name(id: u32) -> &'static str {
         match id {
@@ -254,6 +256,7 @@ pub mod process_id {
             GUIDANCE => "guidance",
             VISION => "vision",
             LAUNCHER => "launcher",
+            TELEMETRY => "telemetry",
             _ => "unknown",
         }
     }

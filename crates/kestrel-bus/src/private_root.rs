@@ -113,7 +113,9 @@ pub enum RootDirError {
         path: PathBuf,
     },
     /// The path exists and is not a directory.
-    #[error("kestrel root directory {path:?} exists but is not a directory: remove it or configure another path")]
+    #[error(
+        "kestrel root directory {path:?} exists but is not a directory: remove it or configure another path"
+    )]
     NotADirectory {
         /// The path.
         path: PathBuf,
@@ -442,7 +444,10 @@ mod tests {
         // Another instance whose name starts with ours is not ours.
         let other = format!("kestrel_a_b_{h}_node.0_10_0.global_mgmt");
         assert!(!is_global_mgmt_name(&other, "kestrel_a_"));
-        assert!(!is_global_mgmt_name(&format!("kestrel_a_{h}_x.data"), "kestrel_a_"));
+        assert!(!is_global_mgmt_name(
+            &format!("kestrel_a_{h}_x.data"),
+            "kestrel_a_"
+        ));
     }
 
     #[test]

@@ -300,7 +300,11 @@ fn root_dir_precreated_by_another_user_is_refused_naming_them() {
     // A parent directory owned by the other user is refused too (they could
     // swap the root directory out from under us).
     let theirs = base.join("theirs");
-    assert!(as_other(&["mkdir", "-m", "755", theirs.to_str().unwrap()]).status.success());
+    assert!(
+        as_other(&["mkdir", "-m", "755", theirs.to_str().unwrap()])
+            .status
+            .success()
+    );
     std::fs::create_dir(theirs.join("mine")).unwrap();
     std::fs::set_permissions(theirs.join("mine"), std::fs::Permissions::from_mode(0o700)).unwrap();
     let err = prepare_private_root(&theirs.join("mine")).unwrap_err();
@@ -323,7 +327,10 @@ fn other_user_cannot_open_a_running_instances_segments_or_sockets() {
     let mut w = bus.waiter(WaitStrategy::Event).unwrap();
     w.attach(&s).unwrap();
     p.publish(&ImuSample::default()).unwrap();
-    assert_eq!(w.wait_until(now_ns() + GUARD_NS).unwrap(), WaitOutcome::Ready);
+    assert_eq!(
+        w.wait_until(now_ns() + GUARD_NS).unwrap(),
+        WaitOutcome::Ready
+    );
     assert!(s.latest().unwrap().is_some());
 
     let root = std::fs::canonicalize(default_root_dir(&inst)).unwrap();
@@ -358,7 +365,10 @@ fn other_user_cannot_open_a_running_instances_segments_or_sockets() {
 
     // Still working.
     p.publish(&ImuSample::default()).unwrap();
-    assert_eq!(w.wait_until(now_ns() + GUARD_NS).unwrap(), WaitOutcome::Ready);
+    assert_eq!(
+        w.wait_until(now_ns() + GUARD_NS).unwrap(),
+        WaitOutcome::Ready
+    );
     assert_eq!(s.latest().unwrap().unwrap().header.seq, 2);
 }
 
@@ -367,7 +377,10 @@ fn other_user_cannot_open_a_running_instances_segments_or_sockets() {
 fn exchange(helper: &mut Helper, w: &mut Waiter, s: &mut Subscriber<ImuSample>, stamp: u64) {
     helper.send(&format!("pub {stamp}"));
     assert!(helper.line().starts_with("sent "));
-    assert_eq!(w.wait_until(now_ns() + GUARD_NS).unwrap(), WaitOutcome::Ready);
+    assert_eq!(
+        w.wait_until(now_ns() + GUARD_NS).unwrap(),
+        WaitOutcome::Ready
+    );
     assert_eq!(s.latest().unwrap().unwrap().header.stamp_ns, stamp);
 }
 
@@ -396,11 +409,18 @@ fn garbage_in_the_global_segment_spares_a_running_stack_and_is_repaired() {
 
     let global = global_mgmt_segment_path(&format!("kestrel_{inst}_")).unwrap();
     let meta = std::fs::metadata(&global).unwrap();
-    assert_eq!(meta.mode() & 0o777, 0o666, "iceoryx2 creates it world-writable");
+    assert_eq!(
+        meta.mode() & 0o777,
+        0o666,
+        "iceoryx2 creates it world-writable"
+    );
     assert_eq!(meta.len(), 16);
 
     // Another user overwrites it with garbage while the pair is running.
-    assert_eq!(probe_as_other("garbage", &[global.clone()])[0].1, Ok(()));
+    assert_eq!(
+        probe_as_other("garbage", std::slice::from_ref(&global))[0].1,
+        Ok(())
+    );
     assert_eq!(std::fs::read(&global).unwrap(), vec![0xA5; 16]);
     // The running pair does not notice: the segment is only used while a
     // node is created.
@@ -408,7 +428,10 @@ fn garbage_in_the_global_segment_spares_a_running_stack_and_is_repaired() {
         exchange(&mut helper, &mut w, &mut s, k);
     }
     // Plain iceoryx2 can no longer create a node of this instance ...
-    assert!(!raw_node_creation(&bus), "raw iceoryx2 accepted a corrupted segment");
+    assert!(
+        !raw_node_creation(&bus),
+        "raw iceoryx2 accepted a corrupted segment"
+    );
     // ... but Bus::open in a new process repairs it (the segment is ours).
     let mut late = Helper::spawn(&inst, "try-open");
     assert_eq!(late.line(), "opened");
@@ -419,13 +442,18 @@ fn garbage_in_the_global_segment_spares_a_running_stack_and_is_repaired() {
         exchange(&mut helper, &mut w, &mut s, k);
     }
 
-    // Truncated to 0 bytes by the other user: same outcome.
-    assert_eq!(probe_as_other("truncate", &[global.clone()])[0].1, Ok(()));
+    // Truncated to 0 bytes by the other user: the running pair again does
+    // not notice. (Plain iceoryx2 0.10 would now wait forever in
+    // NodeBuilder::create, so it is not called here; Bus::open removes a
+    // truncated segment of ours before creating the node.)
+    assert_eq!(
+        probe_as_other("truncate", std::slice::from_ref(&global))[0].1,
+        Ok(())
+    );
     assert_eq!(std::fs::metadata(&global).unwrap().len(), 0);
     for k in 10..=12 {
         exchange(&mut helper, &mut w, &mut s, k);
     }
-    assert!(!raw_node_creation(&bus));
     let mut late = Helper::spawn(&inst, "try-open");
     assert_eq!(late.line(), "opened");
     assert_eq!(std::fs::metadata(&global).unwrap().len(), 16);
@@ -449,7 +477,10 @@ fn global_segment_squatted_by_another_user_is_refused_naming_them() {
         1,
     );
     let squat = Path::new("/dev/shm").join(name);
-    assert_eq!(probe_as_other("create", &[squat.clone()])[0].1, Ok(()));
+    assert_eq!(
+        probe_as_other("create", std::slice::from_ref(&squat))[0].1,
+        Ok(())
+    );
     let err = Bus::open(&BusOptions::new(inst.as_str(), "t")).unwrap_err();
     match &err {
         OpenError::ForeignGlobalSegment { owner, path, .. } => {

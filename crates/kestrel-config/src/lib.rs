@@ -23,17 +23,19 @@ mod build;
 pub mod error;
 pub mod failsafe;
 pub mod links;
+pub mod restart;
 mod validate;
 
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 pub use error::{ConfigError, FieldError};
+pub use failsafe::{FailsafeSection, GeofenceSection, PoseGateSection, SafeOutput};
 pub use links::{
     PoseFrameSetting, PoseTimeSetting, TelemetrySection, VisionMavlinkSection, VisionReplaySection,
     VisionSection, VisionSource,
 };
-pub use failsafe::{FailsafeSection, GeofenceSection, PoseGateSection, SafeOutput};
+pub use restart::{FaultsSection, RestartPolicy, RestartSettings};
 pub use validate::{latency_ticks, period_ticks, step_ns_of};
 
 /// The whole stack's configuration (one TOML file).
@@ -81,6 +83,10 @@ pub struct StackConfig {
     /// `[pose_gate]`: pose validation before the position law. Default: see [`PoseGateSection`].
     #[serde(default)]
     pub pose_gate: PoseGateSection,
+    /// `[faults]`: test-only fault injection into the real processes (see
+    /// [`restart::FaultsSection`]). Default: none.
+    #[serde(default)]
+    pub faults: FaultsSection,
     /// `[vision]`: pose source ("sim", "mavlink", "replay"). Default: sim.
     #[serde(default)]
     pub vision: VisionSection,
@@ -452,6 +458,17 @@ pub struct ProcessSection {
     /// Lock all memory (mlockall). Default false.
     #[serde(default)]
     pub mlockall: bool,
+    /// Launcher restart policy in real-time flights: "never" | "on_failure".
+    /// Default: "on_failure" for guidance and vision, "never" for io and
+    /// attitude (see [`restart`]).
+    #[serde(default)]
+    pub restart: Option<RestartPolicy>,
+    /// Restarts allowed per flight. Default 3 with "on_failure", 0 with "never".
+    #[serde(default)]
+    pub max_restarts: Option<u32>,
+    /// Delay before a restart, ms, in [0, 60000]. Default 200.
+    #[serde(default)]
+    pub restart_backoff_ms: Option<f64>,
 }
 
 /// Read, parse and validate the configuration file at `path`.

@@ -150,22 +150,24 @@ pub struct TelemetrySection {
     /// Our MAVLink component id, 1..=255. Default 1 (autopilot).
     #[serde(default = "d_one")]
     pub component_id: u8,
-    /// HEARTBEAT rate, Hz, in (0, 1000]. Default 1.
+    /// HEARTBEAT rate, Hz, in (0, 100]. Default 1.
     #[serde(default = "d_one_f")]
     pub heartbeat_hz: f64,
-    /// ATTITUDE_QUATERNION rate, Hz, in (0, 1000]. Default 10.
+    /// ATTITUDE_QUATERNION rate, Hz, in (0, 100]. Default 10.
     #[serde(default = "d_ten")]
     pub attitude_hz: f64,
-    /// LOCAL_POSITION_NED rate, Hz, in (0, 1000]. Default 10.
+    /// LOCAL_POSITION_NED rate, Hz, in (0, 100]. Default 10.
     #[serde(default = "d_ten")]
     pub position_hz: f64,
-    /// SYS_STATUS rate, Hz, in (0, 1000]. Default 1.
+    /// SYS_STATUS rate, Hz, in (0, 100]. Default 1.
     #[serde(default = "d_one_f")]
     pub sys_status_hz: f64,
     /// GCS system ids whose commands are accepted; empty = any. Default: any.
     #[serde(default)]
     pub allowed_gcs_system_ids: Vec<u8>,
     /// MAVLink 2 signing key file for commands (see `vision.mavlink.signing_key_file`).
+    /// Not supported yet by the telemetry link: setting it is refused (so an
+    /// operator never believes commands are authenticated when they are not).
     /// Default: no signing.
     #[serde(default)]
     pub signing_key_file: Option<PathBuf>,
@@ -225,7 +227,11 @@ fn in_range(field: &str, v: f64, lo: f64, lo_incl: bool, hi: f64) -> Result<(), 
         Ok(())
     } else {
         let l = if lo_incl { "[" } else { "(" };
-        Err(FieldError::num(field, v, format!("must be in {l}{lo}, {hi}]")))
+        Err(FieldError::num(
+            field,
+            v,
+            format!("must be in {l}{lo}, {hi}]"),
+        ))
     }
 }
 
@@ -261,7 +267,13 @@ impl StackConfig {
             &m.allowed_component_ids,
         )?;
         in_range("vision.mavlink.latency_ms", m.latency_ms, 0.0, true, 1000.0)?;
-        in_range("vision.mavlink.max_age_ms", m.max_age_ms, 0.0, false, 10_000.0)?;
+        in_range(
+            "vision.mavlink.max_age_ms",
+            m.max_age_ms,
+            0.0,
+            false,
+            10_000.0,
+        )?;
         in_range(
             "vision.mavlink.max_rate_hz",
             m.max_rate_hz,
@@ -320,7 +332,11 @@ impl StackConfig {
             ));
         }
         if t.system_id == 0 {
-            return Err(FieldError::text("telemetry.system_id", 0, "must be in 1..=255"));
+            return Err(FieldError::text(
+                "telemetry.system_id",
+                0,
+                "must be in 1..=255",
+            ));
         }
         if t.component_id == 0 {
             return Err(FieldError::text(
@@ -335,9 +351,19 @@ impl StackConfig {
             ("telemetry.position_hz", t.position_hz),
             ("telemetry.sys_status_hz", t.sys_status_hz),
         ] {
-            in_range(f, hz, 0.0, false, 1000.0)?;
+            in_range(f, hz, 0.0, false, 100.0)?;
         }
-        ids("telemetry.allowed_gcs_system_ids", &t.allowed_gcs_system_ids)?;
+        ids(
+            "telemetry.allowed_gcs_system_ids",
+            &t.allowed_gcs_system_ids,
+        )?;
+        if let Some(k) = &t.signing_key_file {
+            return Err(FieldError::text(
+                "telemetry.signing_key_file",
+                k.display(),
+                "command signing is not supported by the telemetry link yet: omit it, and restrict commands with telemetry.allowed_gcs_system_ids and a loopback/private bind address",
+            ));
+        }
         if t.enabled && v.source == VisionSource::Mavlink {
             let pose_bind = socket_addr("vision.mavlink.bind", &m.bind)?;
             if pose_bind == bind && bind.port() != 0 {
@@ -395,8 +421,14 @@ mod tests {
     #[test]
     fn bad_values_name_their_field() {
         for (extra, field) in [
-            ("[vision.mavlink]\nbind = \"nonsense\"\n", "vision.mavlink.bind"),
-            ("[vision.mavlink]\nmax_age_ms = 0\n", "vision.mavlink.max_age_ms"),
+            (
+                "[vision.mavlink]\nbind = \"nonsense\"\n",
+                "vision.mavlink.bind",
+            ),
+            (
+                "[vision.mavlink]\nmax_age_ms = 0\n",
+                "vision.mavlink.max_age_ms",
+            ),
             (
                 "[vision.mavlink]\nlatency_ms = 600\nmax_age_ms = 500\n",
                 "vision.mavlink.latency_ms",

@@ -83,8 +83,7 @@ impl ProcessSection {
                 "must be in 0..=1000",
             ));
         }
-        if self.restart == Some(RestartPolicy::Never) && self.max_restarts.is_some_and(|n| n > 0)
-        {
+        if self.restart == Some(RestartPolicy::Never) && self.max_restarts.is_some_and(|n| n > 0) {
             return Err(FieldError::text(
                 format!("processes.{name}.max_restarts"),
                 self.max_restarts.unwrap_or(0),

@@ -408,6 +408,7 @@ impl StackConfig {
         process("attitude", &self.processes.attitude)?;
         process("guidance", &self.processes.guidance)?;
         process("vision", &self.processes.vision)?;
+        self.validate_restart_and_faults()?;
         process("telemetry", &self.processes.telemetry)?;
         self.validate_links()?;
 

@@ -109,7 +109,7 @@ impl SigningKey {
             path: path.display().to_string(),
             reason: e.to_string(),
         };
-        let mut file = std::fs::File::open(path).map_err(io_err)?;
+        let file = std::fs::File::open(path).map_err(io_err)?;
         let meta = file.metadata().map_err(io_err)?;
         let mode = meta.mode() & 0o7777;
         let euid = kestrel_bus::private_root::effective_uid();

@@ -206,7 +206,13 @@ fn pymavlink_signing_unsigned_and_wrong_key_ignored_right_key_accepted() {
     // instance; the signed NaN pose fails the value check; the heartbeat is
     // not a pose message (checked before the signature).
     assert_eq!(
-        (c.truncated, c.bad_crc, c.bad_signature, c.bad_values, c.unsupported_message),
+        (
+            c.truncated,
+            c.bad_crc,
+            c.bad_signature,
+            c.bad_values,
+            c.unsupported_message
+        ),
         (1, 0, 2, 1, 1)
     );
 }

@@ -25,6 +25,18 @@ enum Command {
     Plot(kestrel::plot::PlotArgs),
     /// Regenerate docs/paper-reproduction.md and its figures.
     Report(kestrel::report::ReportArgs),
+    /// Latency benchmark of the running stack (hops, end to end, loops) with transport baselines.
+    Bench(kestrel::cmd::bench::BenchArgs),
+    /// Peer process of the `kestrel bench` baselines.
+    #[command(name = "__bench-peer", hide = true)]
+    BenchPeer {
+        /// Options of `kestrel_bench::peer_main`.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+    /// External MAVLink pose sender fed by PlantTruth (tests/demos of `[vision] source = "mavlink"`).
+    #[command(name = "__truth-bridge", hide = true)]
+    TruthBridge(kestrel::cmd::truth_bridge::TruthBridgeArgs),
     /// Run one flight process (multi-call form used by `kestrel fly`).
     #[command(hide = true)]
     Process(kestrel::process::ProcessCmd),
@@ -43,7 +55,10 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Sim(args) => kestrel::cmd::sim::run(&args),
         Command::Fly(args) => kestrel::cmd::fly::run(&args),
+        Command::Bench(args) => kestrel::cmd::bench::run(&args),
+        Command::BenchPeer { args } => kestrel::cmd::bench::peer(&args),
         Command::Goto(args) => kestrel::cmd::goto::run(&args),
+        Command::TruthBridge(args) => kestrel::cmd::truth_bridge::run(&args),
         Command::Certify(args) => kestrel::certify::run(&args),
         Command::Plot(args) => kestrel::plot::run(&args),
         Command::Report(args) => kestrel::report::run(&args),

@@ -21,6 +21,7 @@ fn goto(x: f64, y: f64, z: f64, yaw: f64) -> GotoArgs {
         yaw_deg: yaw,
         instance: Some("x".into()),
         config: PathBuf::from("unused.toml"),
+        root_dir: None,
         timeout_s: 1.0,
     }
 }

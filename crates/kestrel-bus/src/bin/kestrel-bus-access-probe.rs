@@ -27,7 +27,9 @@ fn run(op: &str, path: &str) -> Result<(), std::io::Error> {
     match op {
         "read" => o.read(true).open(path).map(drop),
         "write" => o.write(true).open(path).map(drop),
-        "list" => std::fs::read_dir(path).map(|d| drop(d.count())),
+        "list" => std::fs::read_dir(path).map(|d| {
+            let _ = d.count();
+        }),
         "connect" => match UnixDatagram::unbound().and_then(|s| s.connect(path)) {
             Ok(()) => Ok(()),
             Err(e) if errno(&e) == libc::EPROTOTYPE => UnixStream::connect(path).map(drop),

@@ -30,13 +30,13 @@
 //!    overruns, missed samples, worst latency, pid, exit status) and the
 //!    figures of kestrel-plot (unless `--no-plot`).
 
-use crate::process::{Role, TimingArg, bus_events, load_config};
+use crate::process::{Role, TimingArg, load_config};
 use anyhow::{Context, bail};
 use kestrel_bus::msg::{
     ActuatorCommand, AttitudeSetpoint, Header, ImuSample, LockstepAck, PlantTruth, PoseSample,
     PositionSetpoint, ProcessStatus, mode, process_id,
 };
-use kestrel_bus::{Bus, BusOptions, Publisher, Subscriber, Topic, now_ns};
+use kestrel_bus::{Bus, Publisher, Subscriber, Topic, now_ns};
 use kestrel_config::{StackConfig, Timing};
 use kestrel_nodes::{AlignedRecorder, Epoch, TrajectoryRecorder};
 use kestrel_recorder::{FlightRecorder, RecorderOptions, RunDir};
@@ -77,6 +77,13 @@ pub struct FlyArgs {
     /// Grace period between SIGTERM and SIGKILL when stopping a process, ms.
     #[arg(long, value_name = "MS", default_value_t = 3000)]
     pub grace_ms: u64,
+    /// `kestrel bench`: every process records its hop/loop histograms into
+    /// DIR (passed on as `kestrel process ... --bench-dir DIR`).
+    #[arg(long, value_name = "DIR", hide = true)]
+    pub bench_dir: Option<PathBuf>,
+    /// `kestrel bench`: warm-up (s) during which the processes record nothing.
+    #[arg(long, value_name = "S", default_value_t = 0.0, hide = true)]
+    pub bench_warmup_s: f64,
     /// Fly a config that `kestrel certify` finds unstable as deployed (for experiments).
     #[arg(long)]
     pub allow_unstable: bool,
@@ -142,6 +149,8 @@ struct Proc {
 #[derive(Debug, Default)]
 struct ProcTable {
     procs: Vec<Proc>,
+    /// Dead incarnations of restarted processes.
+    retired: Vec<Proc>,
 }
 
 impl ProcTable {
@@ -160,6 +169,18 @@ impl ProcTable {
     fn get(&mut self, role: Role) -> Option<&mut Proc> {
         self.procs.iter_mut().find(|p| p.role == role)
     }
+
+    /// Put the restarted incarnation `p` of its role in the table; the dead
+    /// one is kept (reaped, readers joined on drop).
+    fn replace(&mut self, p: Proc) {
+        match self.procs.iter().position(|q| q.role == p.role) {
+            Some(i) => {
+                let old = std::mem::replace(&mut self.procs[i], p);
+                self.retired.push(old);
+            }
+            None => self.procs.push(p),
+        }
+    }
 }
 
 impl Drop for ProcTable {
@@ -170,7 +191,7 @@ impl Drop for ProcTable {
                 p.status = p.child.wait().ok();
             }
         }
-        for p in &mut self.procs {
+        for p in self.procs.iter_mut().chain(self.retired.iter_mut()) {
             for r in p.readers.drain(..) {
                 let _ = r.join();
             }
@@ -184,6 +205,7 @@ fn spawn(
     config: &Path,
     cfg: &StackConfig,
     log: &SharedLog,
+    extra: &[std::ffi::OsString],
 ) -> anyhow::Result<Proc> {
     use std::os::unix::process::CommandExt;
     let timing = match cfg.stack.timing {
@@ -193,6 +215,7 @@ fn spawn(
     let mut cmd = Command::new(exe);
     cmd.arg("process")
         .arg(role.name())
+        .args(extra)
         .arg("--config")
         .arg(config)
         .arg("--instance")
@@ -261,6 +284,8 @@ pub struct ProcessReport {
     pub last_error: String,
     /// Exit status as text.
     pub exit: String,
+    /// Restarts by the launcher during the flight.
+    pub restarts: u32,
     #[serde(skip)]
     rate_sum: f64,
     #[serde(skip)]
@@ -289,6 +314,10 @@ struct Rec {
     statuses: HashMap<u32, ProcessStatus>,
     log_acks: bool,
     acks_seen: u64,
+    /// Status changes → flight-log events, reliability tallies.
+    reliability: super::fly_events::Reliability,
+    /// The newest applied operator setpoint (re-sent to a restarted guidance).
+    last_applied: Option<PositionSetpoint>,
 }
 
 /// A sample on its way to the flight log (copied out of shared memory).
@@ -302,6 +331,7 @@ enum Logged {
     Position(PositionSetpoint),
     Status(Box<ProcessStatus>),
     Ack(LockstepAck),
+    Event(kestrel_recorder::LogEvent),
 }
 
 /// Give the calling thread the lowest CPU priority (nice 19): the flight-log
@@ -336,6 +366,7 @@ fn spawn_writer(
                     Logged::Position(x) => w.record(x),
                     Logged::Status(x) => w.record(x.as_ref()),
                     Logged::Ack(x) => w.record(x),
+                    Logged::Event(x) => w.record_event(x),
                 };
                 r.map_err(|e| e.to_string())?;
             }
@@ -384,6 +415,8 @@ impl Rec {
             statuses: HashMap::new(),
             log_acks: false,
             acks_seen: 0,
+            reliability: super::fly_events::Reliability::default(),
+            last_applied: None,
         })
     }
 
@@ -444,10 +477,14 @@ impl Rec {
                 a.push_position_setpoint(&m);
             }
             self.chi_d = m.position_m;
+            self.last_applied = Some(m);
         }
         while let Some(m) = self.status.receive()? {
             self.log(Logged::Status(Box::new(m)));
             self.statuses.insert(m.process, m);
+            if let Some(ev) = self.reliability.on_status(&m) {
+                self.log(Logged::Event(ev));
+            }
         }
         for i in 0..self.acks.len() {
             while let Some(m) = self.acks[i].receive()? {
@@ -459,6 +496,24 @@ impl Rec {
         }
         self.send_batch();
         Ok(n)
+    }
+
+    /// Samples the recorder lost to full queues, per topic.
+    fn lost_by_topic(&self) -> Vec<(&'static str, u64)> {
+        vec![
+            ("plant_truth", self.truth.lost_samples()),
+            ("imu", self.imu.lost_samples()),
+            ("pose", self.pose.lost_samples()),
+            ("attitude_setpoint", self.setpoint.lost_samples()),
+            ("actuator_command", self.command.lost_samples()),
+            ("position_setpoint", self.request.lost_samples()),
+            ("position_setpoint/applied", self.applied.lost_samples()),
+            ("status", self.status.lost_samples()),
+            (
+                "lockstep_ack",
+                self.acks.iter().map(Subscriber::lost_samples).sum::<u64>(),
+            ),
+        ]
     }
 
     /// Samples the recorder lost to full queues, summed over its topics.
@@ -544,8 +599,7 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
         tails: HashMap::new(),
     }));
     let bus =
-        Bus::open(&BusOptions::new(instance.clone(), "launcher").with_events(bus_events(&cfg)))
-            .context("cannot open the bus")?;
+        Bus::open(&crate::process::bus_options(&cfg, "launcher")).context("cannot open the bus")?;
     // After Bus::open: iceoryx2 installs its own handler first (see kestrel-rt).
     let shutdown = kestrel_rt::ShutdownFlag::install()?;
     // Lockstep: lz4, the cheapest compression, so the log keeps up with a
@@ -567,6 +621,9 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
     rec.log_acks = args.log_acks;
     let mut rec_ack: Publisher<LockstepAck> = bus.publisher_on("recorder")?;
     let mut my_status: Publisher<ProcessStatus> = bus.publisher()?;
+    let mut resend: Publisher<PositionSetpoint> = bus.publisher()?;
+    let mut resend_setpoint_to: Option<u32> = None;
+    let mut supervisor = super::fly_restart::Supervisor::new(&cfg);
     let mut announce = |now: u64, m: u32| {
         let s = ProcessStatus {
             header: Header {
@@ -593,9 +650,23 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
     );
 
     // 3. Start the processes (multi-call form of this very executable).
+    let bench_args: Vec<std::ffi::OsString> = match &args.bench_dir {
+        Some(d) => vec![
+            "--bench-dir".into(),
+            d.clone().into_os_string(),
+            "--bench-warmup-s".into(),
+            format!("{:?}", args.bench_warmup_s).into(),
+        ],
+        None => Vec::new(),
+    };
     let mut table = ProcTable::default();
     for role in [Role::Vision, Role::Guidance, Role::Attitude, Role::Io] {
-        let p = spawn(role, &exe, &config_path, &cfg, &log)?;
+        let p = spawn(role, &exe, &config_path, &cfg, &log, &bench_args)?;
+        table.procs.push(p);
+    }
+    if cfg.telemetry.enabled {
+        // The MAVLink ground-station link: a fifth process off the control path.
+        let p = spawn(Role::Telemetry, &exe, &config_path, &cfg, &log, &[])?;
         table.procs.push(p);
     }
     let pids: Vec<String> = table
@@ -676,14 +747,82 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
             }
         }
         if let Some((role, status)) = table.poll() {
-            let tail = log_tail(&log, role.name());
-            failure = Some(format!(
-                "process {} (pid {}) exited early with {status}; last lines of its log:\n    {}",
+            let pid = table.get(role).map_or(0, |p| p.pid);
+            let text = format!("process {} (pid {pid}) exited with {status}", role.name());
+            log_line(&log, "launcher", &text);
+            let ev = rec
+                .reliability
+                .launcher_event(now, role.id(), "process_exit", text);
+            rec.log(Logged::Event(ev));
+            // Realtime, in flight: only io's death ends the run (it owns the
+            // plant clock); the others' deaths leave the failsafes to act and
+            // may be restarted (`[processes.<name>] restart`). Lockstep, or
+            // before the release: any death ends the run.
+            let in_flight = !lockstep && release_wall.is_some();
+            if !in_flight || role == Role::Io {
+                let tail = log_tail(&log, role.name());
+                failure = Some(format!(
+                    "process {} (pid {pid}) exited early with {status}; last lines of its log:\n    {}",
+                    role.name(),
+                    tail.join("\n    ")
+                ));
+                break;
+            }
+            if let Some(at) = supervisor.on_exit(role, status, now) {
+                log_line(
+                    &log,
+                    "launcher",
+                    &format!(
+                        "restarting {} in {} ms",
+                        role.name(),
+                        (at - now) / 1_000_000
+                    ),
+                );
+            }
+        }
+        if let Some(role) = supervisor.due(now) {
+            let p = spawn(role, &exe, &config_path, &cfg, &log, &bench_args)?;
+            let text = format!(
+                "restarted {} (pid {}, restart {})",
                 role.name(),
-                table.get(role).map_or(0, |p| p.pid),
-                tail.join("\n    ")
-            ));
-            break;
+                p.pid,
+                supervisor.restarts(role)
+            );
+            println!("  {text}");
+            let ev = rec
+                .reliability
+                .launcher_event(now, role.id(), "process_restart", text);
+            rec.log(Logged::Event(ev));
+            if role == Role::Guidance {
+                resend_setpoint_to = Some(p.pid);
+            }
+            table.replace(p);
+        }
+        // A restarted guidance picks up the newest applied operator setpoint
+        // (re-sent once it has announced itself, i.e. created its ports).
+        if let Some(pid) = resend_setpoint_to
+            && rec
+                .statuses
+                .get(&process_id::GUIDANCE)
+                .is_some_and(|s| s.pid == pid)
+        {
+            if let Some(sp) = rec.last_applied {
+                let req = PositionSetpoint {
+                    header: Header {
+                        stamp_ns: now,
+                        ..Header::default()
+                    },
+                    ..sp
+                };
+                if let Err(e) = resend.publish(&req) {
+                    log_line(
+                        &log,
+                        "launcher",
+                        &format!("cannot re-send the setpoint: {e}"),
+                    );
+                }
+            }
+            resend_setpoint_to = None;
         }
         if flight_t.is_some_and(|t| t >= end_ns) {
             flight_end_wall = Some(now);
@@ -763,6 +902,7 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
         if r.configured_rate_hz == 0.0 {
             r.configured_rate_hz = p.role.configured_rate_hz(&cfg);
         }
+        r.restarts = supervisor.restarts(p.role);
         r.finish_rate();
     }
     drop(table); // reaps, joins the log readers
@@ -780,10 +920,16 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
         File::create(&json).with_context(|| format!("cannot create {}", json.display()))?,
     ))
     .with_context(|| format!("cannot write {}", json.display()))?;
-    let mut rows: Vec<ProcessReport> = [Role::Io, Role::Attitude, Role::Guidance, Role::Vision]
-        .into_iter()
-        .filter_map(|r| reports.remove(&r.id()))
-        .collect();
+    let mut rows: Vec<ProcessReport> = [
+        Role::Io,
+        Role::Attitude,
+        Role::Guidance,
+        Role::Vision,
+        Role::Telemetry,
+    ]
+    .into_iter()
+    .filter_map(|r| reports.remove(&r.id()))
+    .collect();
     for r in &mut rows {
         if r.name.is_empty() {
             r.name = "?".into();
@@ -885,6 +1031,10 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<()> {
     );
     if !figures.is_empty() {
         println!("  figures in {}", run_dir.path().display());
+    }
+    let lost_by_topic = rec.lost_by_topic();
+    for line in rec.reliability.summary_lines(&lost_by_topic) {
+        println!("  {line}");
     }
     if let Some(f) = failure {
         bail!("{f}");

@@ -37,6 +37,11 @@ pub struct GotoArgs {
     /// Configuration whose `stack.instance` is used when --instance is not given.
     #[arg(long, value_name = "FILE", default_value = "config/sitl.toml")]
     pub config: PathBuf,
+    /// Private root directory of the stack's bus (default: `stack.root_dir` of
+    /// --config when --instance is not given, else the default private root
+    /// of the instance).
+    #[arg(long, value_name = "DIR")]
+    pub root_dir: Option<PathBuf>,
     /// How long to wait for guidance's confirmation, s.
     #[arg(long, default_value_t = 10.0, value_name = "S")]
     pub timeout_s: f64,
@@ -83,11 +88,18 @@ pub fn wrap_yaw_rad(yaw_deg: f64) -> f64 {
 /// Invalid arguments (exit 2), no stack answering (exit 1).
 pub fn run(args: &GotoArgs) -> anyhow::Result<()> {
     validate(args).map_err(|e| anyhow::Error::new(crate::UsageError(format!("{e:#}"))))?;
-    let instance = match &args.instance {
-        Some(i) => i.clone(),
-        None => kestrel_config::load(&args.config)?.stack.instance,
+    let (instance, cfg_root) = match &args.instance {
+        Some(i) => (i.clone(), None),
+        None => {
+            let cfg = kestrel_config::load(&args.config)?;
+            (cfg.stack.instance, cfg.stack.root_dir)
+        }
     };
-    let bus = Bus::open(&BusOptions::new(instance.clone(), "goto"))
+    let mut options = BusOptions::new(instance.clone(), "goto");
+    if let Some(dir) = args.root_dir.clone().or(cfg_root) {
+        options = options.with_root_dir(dir);
+    }
+    let bus = Bus::open(&options)
         .with_context(|| format!("cannot open the bus of instance {instance:?}"))?;
     let mut publisher = bus.publisher::<PositionSetpoint>()?;
     let mut applied = bus.subscriber_on::<PositionSetpoint>("applied")?;

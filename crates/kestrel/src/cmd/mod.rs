@@ -1,6 +1,10 @@
 //! One module per `kestrel` subcommand; each exposes a clap `Args` struct and
 //! a `run(args) -> anyhow::Result<()>`.
 
+pub mod bench;
 pub mod fly;
+pub mod fly_events;
+pub mod fly_restart;
 pub mod goto;
 pub mod sim;
+pub mod truth_bridge;

@@ -13,14 +13,34 @@
 use super::{Ctx, poll_wait, wait_strategy};
 use anyhow::Context;
 use kestrel_bus::msg::process_id;
-use kestrel_bus::msg::{ActuatorCommand, AttitudeSetpoint, Header, ImuSample, LockstepAck, mode};
+use kestrel_bus::msg::{
+    ActuatorCommand, AttitudeSetpoint, Header, ImuSample, LockstepAck, PlantTruth, mode,
+};
 use kestrel_bus::{Publisher, Subscriber, WaitOutcome, now_ns};
 use kestrel_nodes::AttitudeNode;
 
 struct Ports {
     imu: Subscriber<ImuSample>,
     setpoint: Subscriber<AttitudeSetpoint>,
+    /// Ground contact (sim: `PlantTruth::ground_contact`) for the landing failsafe.
+    truth: Subscriber<PlantTruth>,
     cmd: Publisher<ActuatorCommand>,
+}
+
+/// Log, count and publish the node's queued failsafe events; keep the
+/// status counters (rejections, mode) current. Cheap when nothing happened.
+fn drain_events(ctx: &mut Ctx, node: &mut AttitudeNode) {
+    let c = node.counters();
+    ctx.status.rejected = c.rejected_setpoints + c.rejected_imu;
+    let m = node.failsafe_mode();
+    if m != kestrel_nodes::failsafe::AttitudeMode::Starting {
+        ctx.status.mode = m.bus_mode();
+    }
+    while let Some(ev) = node.pop_event() {
+        let total = node.failsafe_events();
+        let m = node.failsafe_mode().bus_mode();
+        ctx.status.report_event(now_ns(), &ev, total, m);
+    }
 }
 
 /// Run attitude until stopped.
@@ -32,6 +52,7 @@ pub fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     let mut p = Ports {
         imu: ctx.bus.subscriber_with_buffer::<ImuSample>(16)?,
         setpoint: ctx.bus.subscriber_with_buffer::<AttitudeSetpoint>(16)?,
+        truth: ctx.bus.subscriber_with_buffer::<PlantTruth>(16)?,
         cmd: ctx.bus.publisher::<ActuatorCommand>()?,
     };
     let r = if ctx.lockstep {
@@ -70,14 +91,25 @@ fn lockstep(ctx: &mut Ctx, mut node: AttitudeNode, p: &mut Ports) -> anyhow::Res
             return Ok(());
         }
         while let Some(a) = ack_in.receive()? {
+            // The tick order of `kestrel_nodes::faults::run_with_faults`:
+            // ground contact, setpoint, IMU sample or the IMU watchdog.
+            while let Some(t) = p.truth.receive()? {
+                node.on_ground_contact(t.ground_contact != 0);
+            }
             while let Some(sp) = p.setpoint.receive()? {
                 node.on_setpoint(&sp);
             }
+            let mut got_imu = false;
             while let Some(imu) = p.imu.receive()? {
                 let c = node.on_imu(&imu);
                 p.cmd.publish(&c)?;
                 ctx.status.rate_events += 1;
+                got_imu = true;
             }
+            if !got_imu && let Some(c) = node.on_tick(a.tick * step_ns) {
+                p.cmd.publish(&c)?;
+            }
+            drain_events(ctx, &mut node);
             ack_out.publish(&LockstepAck {
                 header: Header {
                     stamp_ns: a.tick * step_ns,
@@ -108,14 +140,40 @@ fn realtime(ctx: &mut Ctx, mut node: AttitudeNode, p: &mut Ports) -> anyhow::Res
             WaitOutcome::Terminated => return Ok(()),
             WaitOutcome::Timeout => {
                 expected_ns = now_ns() + period_ns;
+                // No IMU sample: the IMU watchdog (safe output once stale).
+                if let Some(t) = p.truth.latest()? {
+                    node.on_ground_contact(t.ground_contact != 0);
+                }
+                if let Some(c) = node.on_tick(now_ns()) {
+                    p.cmd.publish(&c)?;
+                }
             }
             WaitOutcome::Ready => {
+                if let Some(t) = p.truth.latest()? {
+                    node.on_ground_contact(t.ground_contact != 0);
+                }
                 if let Some(sp) = p.setpoint.latest()? {
+                    if let Some(b) = ctx.bench.as_mut() {
+                        b.on_setpoint(sp.header.stamp_ns);
+                    }
                     node.on_setpoint(&sp);
                 }
                 if let Some(imu) = p.imu.latest()? {
-                    let c = node.on_imu(&imu);
+                    if let Some(b) = ctx.bench.as_mut() {
+                        let got = now_ns();
+                        b.on_imu(imu.header.seq, imu.publish_ns, got);
+                        b.loop_begin_event(imu.publish_ns, got, 0);
+                    }
+                    let mut c = node.on_imu(&imu);
+                    if let Some(b) = ctx.bench.as_mut() {
+                        // Bench: the command's stamp is its publish time.
+                        c.header.stamp_ns = now_ns();
+                        b.on_control_step(c.header.stamp_ns);
+                    }
                     p.cmd.publish(&c)?;
+                    if let Some(b) = ctx.bench.as_mut() {
+                        b.loop_end();
+                    }
                     let now = now_ns();
                     let st = &mut ctx.status;
                     st.worst_latency_ns = st
@@ -123,15 +181,12 @@ fn realtime(ctx: &mut Ctx, mut node: AttitudeNode, p: &mut Ports) -> anyhow::Res
                         .max(now.saturating_sub(imu.header.stamp_ns));
                     st.loops += 1;
                     st.rate_events += 1;
-                    st.mode = if c.armed != 0 {
-                        mode::NORMAL
-                    } else {
-                        mode::STARTING
-                    };
+                    st.mode = node.failsafe_mode().bus_mode();
                     expected_ns = imu.publish_ns + period_ns;
                 }
             }
         }
+        drain_events(ctx, &mut node);
         ctx.status.missed = p.imu.lost_samples();
         if ctx.stopping() {
             return Ok(());

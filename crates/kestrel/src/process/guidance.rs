@@ -31,18 +31,46 @@ struct Ports {
 /// # Errors
 /// Parameter or bus errors.
 pub fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
-    let node = GuidanceNode::from_config(&ctx.cfg).context("guidance: invalid parameters")?;
+    let mut node = GuidanceNode::from_config(&ctx.cfg).context("guidance: invalid parameters")?;
     let mut p = Ports {
         pose: ctx.bus.subscriber_with_buffer::<PoseSample>(32)?,
         request: ctx.bus.subscriber::<PositionSetpoint>()?,
         applied: ctx.bus.publisher_on::<PositionSetpoint>("applied")?,
         setpoint: ctx.bus.publisher::<AttitudeSetpoint>()?,
     };
-    if ctx.lockstep {
-        lockstep(ctx, node, &mut p)
+    let r = if ctx.lockstep {
+        lockstep(ctx, &mut node, &mut p)
     } else {
-        realtime(ctx, node, &mut p)
+        realtime(ctx, &mut node, &mut p)
+    };
+    report_rejects(ctx, &node);
+    r
+}
+
+/// At exit: the rejected inputs by reason, as the final status's last error
+/// (the launcher prints it in its reliability summary) and a log line.
+fn report_rejects(ctx: &mut Ctx, node: &GuidanceNode) {
+    if node.rejected_inputs() == 0 {
+        return;
     }
+    let c = node.pose_rejects();
+    let s = node.setpoint_rejects();
+    let text = format!(
+        "{} invalid_flag {}, non_finite {}, out_of_bounds {}, future {}, too_old {}, duplicate {}, out_of_order {}, jump {}; setpoints {}",
+        crate::cmd::fly_events::REJECT_SUMMARY_PREFIX,
+        c.invalid_flag,
+        c.non_finite,
+        c.out_of_bounds,
+        c.future,
+        c.too_old,
+        c.duplicate,
+        c.out_of_order,
+        c.jump,
+        s.total()
+    );
+    tracing::info!("{text}");
+    ctx.status.rejected = node.rejected_inputs();
+    ctx.status.set_last(&text);
 }
 
 /// Apply queued operator setpoints; `now` stamps the applied echo.
@@ -53,14 +81,12 @@ fn apply_requests(
     ctx: &mut Ctx,
 ) -> anyhow::Result<()> {
     while let Some(r) = p.request.receive()? {
-        let ok = r.position_m.iter().all(|v| v.is_finite()) && r.yaw_rad.is_finite();
-        if !ok {
-            ctx.status.rejected += 1;
-            ctx.status
-                .set_last("rejected a non-finite PositionSetpoint");
+        // SetpointGate: non-finite, outside the geofence, yaw out of range.
+        if let Err(reason) = node.submit_position_setpoint(&r) {
+            ctx.status.rejected = node.rejected_inputs();
+            ctx.status.report_reject(reason.reason());
             continue;
         }
-        node.on_position_setpoint(&r);
         let echo = PositionSetpoint {
             header: Header {
                 stamp_ns: now,
@@ -82,7 +108,40 @@ fn apply_requests(
     Ok(())
 }
 
-fn lockstep(ctx: &mut Ctx, mut node: GuidanceNode, p: &mut Ports) -> anyhow::Result<()> {
+/// A pose through the node's gate at node time `now`: the setpoint to
+/// publish, or `None` (fixed rate, or rejected: counted and logged).
+fn admit(
+    node: &mut GuidanceNode,
+    ctx: &mut Ctx,
+    pose: &PoseSample,
+    now: u64,
+) -> Option<kestrel_bus::msg::AttitudeSetpoint> {
+    match node.admit_pose(pose, now) {
+        Ok(sp) => sp,
+        Err(reason) => {
+            ctx.status.rejected = node.rejected_inputs();
+            // Source dropouts (INVALID flag) are normal with a lossy camera:
+            // counted, logged at debug only.
+            if reason == kestrel_nodes::validate::PoseReject::InvalidFlag {
+                tracing::debug!("{reason}");
+            } else {
+                ctx.status.report_reject(reason.reason());
+            }
+            None
+        }
+    }
+}
+
+/// Log, count and publish the node's queued failsafe events.
+fn drain_events(ctx: &mut Ctx, node: &mut GuidanceNode) {
+    while let Some(ev) = node.pop_event() {
+        let total = node.failsafe_events();
+        ctx.status
+            .report_event(now_ns(), &ev, total, node.bus_mode());
+    }
+}
+
+fn lockstep(ctx: &mut Ctx, node: &mut GuidanceNode, p: &mut Ports) -> anyhow::Result<()> {
     let mut ack_in = ctx
         .bus
         .subscriber_on_with_buffer::<LockstepAck>("vision", 64)?;
@@ -98,11 +157,14 @@ fn lockstep(ctx: &mut Ctx, mut node: GuidanceNode, p: &mut Ports) -> anyhow::Res
         }
         while let Some(a) = ack_in.receive()? {
             let t_k = a.tick * step_ns;
-            apply_requests(&mut node, p, t_k, ctx)?;
+            apply_requests(node, p, t_k, ctx)?;
+            // The tick order of `kestrel_nodes::faults::run_with_faults`.
+            let mut published = false;
             while let Some(pose) = p.pose.receive()? {
-                if let Some(sp) = node.on_pose(&pose) {
+                if let Some(sp) = admit(node, ctx, &pose, t_k) {
                     p.setpoint.publish(&sp)?;
                     ctx.status.rate_events += 1;
+                    published = true;
                 }
             }
             if fixed
@@ -111,7 +173,15 @@ fn lockstep(ctx: &mut Ctx, mut node: GuidanceNode, p: &mut Ports) -> anyhow::Res
             {
                 p.setpoint.publish(&sp)?;
                 ctx.status.rate_events += 1;
+                published = true;
             }
+            if !published
+                && a.tick % period == 0
+                && let Some(sp) = node.check_vision(t_k)
+            {
+                p.setpoint.publish(&sp)?;
+            }
+            drain_events(ctx, node);
             ack_out.publish(&LockstepAck {
                 header: Header {
                     stamp_ns: t_k,
@@ -128,7 +198,7 @@ fn lockstep(ctx: &mut Ctx, mut node: GuidanceNode, p: &mut Ports) -> anyhow::Res
     }
 }
 
-fn realtime(ctx: &mut Ctx, mut node: GuidanceNode, p: &mut Ports) -> anyhow::Result<()> {
+fn realtime(ctx: &mut Ctx, node: &mut GuidanceNode, p: &mut Ports) -> anyhow::Result<()> {
     let fixed = ctx.cfg.guidance.trigger == GuidanceTrigger::FixedRate;
     let period_ns = (1e9 / ctx.cfg.guidance_rate_hz()).round() as u64;
     let mut waiter = ctx.bus.waiter(wait_strategy(&ctx.cfg))?;
@@ -141,20 +211,22 @@ fn realtime(ctx: &mut Ctx, mut node: GuidanceNode, p: &mut Ports) -> anyhow::Res
         let outcome = if fixed {
             waiter.sleep_until(pacer.next_deadline_ns())
         } else {
-            waiter.wait_until(now_ns() + 100_000_000)?
+            waiter.wait_until(now_ns() + period_ns)?
         };
         if outcome == WaitOutcome::Terminated || ctx.stopping() {
             return Ok(());
         }
-        apply_requests(&mut node, p, now_ns(), ctx)?;
+        apply_requests(node, p, now_ns(), ctx)?;
+        let mut published = false;
         if fixed {
             let tick = pacer.wait_next(); // deadline already reached: returns at once
             while let Some(pose) = p.pose.receive()? {
-                node.on_pose(&pose);
+                let _ = admit(node, ctx, &pose, now_ns());
             }
             let now = now_ns();
             if let Some(sp) = node.on_tick(now) {
                 p.setpoint.publish(&sp)?;
+                published = true;
                 let st = &mut ctx.status;
                 st.rate_events += 1;
                 st.loops += 1;
@@ -167,21 +239,38 @@ fn realtime(ctx: &mut Ctx, mut node: GuidanceNode, p: &mut Ports) -> anyhow::Res
             }
         } else if outcome == WaitOutcome::Ready {
             while let Some(pose) = p.pose.receive()? {
-                if let Some(sp) = node.on_pose(&pose) {
+                if let Some(b) = ctx.bench.as_mut() {
+                    let got = now_ns();
+                    b.on_pose(pose.header.seq, pose.receive_ns, got);
+                    b.loop_begin_event(pose.receive_ns, got, 0);
+                }
+                if let Some(mut sp) = admit(node, ctx, &pose, now_ns()) {
+                    if ctx.bench.is_some() {
+                        // Bench: the setpoint's stamp is its publish time.
+                        sp.header.stamp_ns = now_ns();
+                    }
                     p.setpoint.publish(&sp)?;
+                    published = true;
                     let now = now_ns();
                     let st = &mut ctx.status;
                     st.rate_events += 1;
                     st.loops += 1;
-                    st.mode = mode::NORMAL;
+                    st.mode = node.bus_mode();
                     st.worst_latency_ns = st
                         .worst_latency_ns
                         .max(now.saturating_sub(pose.header.stamp_ns));
-                } else {
-                    ctx.status.rejected += 1;
+                }
+                if let Some(b) = ctx.bench.as_mut() {
+                    b.loop_end();
                 }
             }
         }
+        // Vision-loss failsafe: hold, then LAND setpoints (every period
+        // without a published setpoint).
+        if !published && let Some(sp) = node.check_vision(now_ns()) {
+            p.setpoint.publish(&sp)?;
+        }
+        drain_events(ctx, node);
         ctx.status.missed = p.pose.lost_samples();
         ctx.status.poll(now_ns());
     }

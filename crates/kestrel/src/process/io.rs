@@ -26,6 +26,7 @@ use anyhow::{Context, bail};
 use kestrel_bus::msg::process_id;
 use kestrel_bus::msg::{ActuatorCommand, ImuSample, LockstepAck, PlantTruth, ProcessStatus, mode};
 use kestrel_bus::{Publisher, Subscriber, Topic, now_ns};
+use kestrel_nodes::failsafe::CommandWatchdog;
 use kestrel_nodes::{IoBackend, IoSim};
 use kestrel_plant::ImuParams;
 
@@ -55,6 +56,14 @@ pub fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
         lockstep(ctx, backend, &mut ports)
     } else {
         realtime(ctx, backend, &mut ports)
+    }
+}
+
+/// Log, count and publish the watchdog's queued events.
+fn drain_events(ctx: &mut Ctx, wd: &mut CommandWatchdog) {
+    while let Some(ev) = wd.pop_event() {
+        let total = wd.failsafe_events();
+        ctx.status.report_event(now_ns(), &ev, total, wd.bus_mode());
     }
 }
 
@@ -107,6 +116,7 @@ fn lockstep<B: IoBackend>(ctx: &mut Ctx, mut io: B, p: &mut Ports) -> anyhow::Re
         return Ok(());
     }
     ctx.status.mode = mode::NORMAL;
+    let mut wd = CommandWatchdog::from_config(&ctx.cfg);
     let n = ctx.cfg.duration_ticks();
     // The recorder reads every topic with its deepest queue; the shallowest
     // of those (the slow topics, which run at up to the plant rate in the
@@ -144,9 +154,20 @@ fn lockstep<B: IoBackend>(ctx: &mut Ctx, mut io: B, p: &mut Ports) -> anyhow::Re
                 return Ok(());
             }
         }
+        // The newest command, or (none this tick) the command watchdog's safe
+        // output once stale, as in `kestrel_nodes::faults::run_with_faults`.
+        let t = k * ctx.step_ns();
+        let mut got = false;
         while let Some(c) = p.cmd.receive()? {
             io.apply(&c);
+            got = true;
         }
+        if got {
+            wd.on_command(t);
+        } else if let Some(safe) = wd.poll(t) {
+            io.apply(&safe);
+        }
+        drain_events(ctx, &mut wd);
         io.step();
         let st = &mut ctx.status;
         st.loops += 1;
@@ -213,6 +234,7 @@ fn realtime<B: IoBackend>(ctx: &mut Ctx, mut io: B, p: &mut Ports) -> anyhow::Re
     )
     .context("io: invalid plant parameters")?;
     let arm_timeout_ns = (cfg.stack.arm_timeout_s * 1e9) as u64;
+    let mut wd = CommandWatchdog::from_config(cfg);
     let start = now_ns() + step_ns;
     let mut pacer = kestrel_rt::Pacer::new(step_ns, start)?;
     ctx.status.publish(now_ns());
@@ -245,6 +267,7 @@ fn realtime<B: IoBackend>(ctx: &mut Ctx, mut io: B, p: &mut Ports) -> anyhow::Re
         ctx.status.poll(now);
         if let Some(c) = armed {
             io.apply(&c);
+            wd.on_command(0);
             break tick.index + 1;
         }
         if now > start + arm_timeout_ns {
@@ -258,9 +281,41 @@ fn realtime<B: IoBackend>(ctx: &mut Ctx, mut io: B, p: &mut Ports) -> anyhow::Re
     ctx.status.mode = mode::NORMAL;
     tracing::info!(epoch_ns = epoch, ticks = n, "armed: the clock starts");
     // --- flight ---
+    // Bench mode: take commands as they arrive between plant ticks (see
+    // `bench_hooks`); they are held and applied at the next tick as usual.
+    let mut hold = super::bench_hooks::CommandHold::default();
     let mut k: u64 = 0;
     while k < n {
+        if let Some(b) = ctx.bench.as_mut() {
+            b.loop_end();
+            // Stop a guard before the deadline: a wait with a sub-µs timeout
+            // was seen to block until the next notification (tens of ms).
+            let until = pacer
+                .next_deadline_ns()
+                .saturating_sub(super::bench_hooks::WAIT_GUARD_NS);
+            // io checks the queue every POLL_SLEEP_NS instead of blocking on
+            // events (iceoryx2 listener timeouts overshoot by up to ~1 ms
+            // here) or spinning (a fifth spinner on a small machine); see
+            // bench_hooks for the resolution this gives.
+            while !hold.is_full() && now_ns() + super::bench_hooks::WAIT_GUARD_NS < until {
+                if !p.cmd.has_samples()? {
+                    std::thread::sleep(std::time::Duration::from_nanos(
+                        super::bench_hooks::POLL_SLEEP_NS,
+                    ));
+                    continue;
+                }
+                while !hold.is_full()
+                    && let Some(c) = p.cmd.receive()?
+                {
+                    b.on_command(&c, now_ns());
+                    hold.push(c);
+                }
+            }
+        }
         let tick = pacer.wait_next();
+        if let Some(b) = ctx.bench.as_mut() {
+            b.loop_begin(tick);
+        }
         if ctx.stopping() {
             return Ok(());
         }
@@ -272,17 +327,43 @@ fn realtime<B: IoBackend>(ctx: &mut Ctx, mut io: B, p: &mut Ports) -> anyhow::Re
             stamp_truth(&mut truth, epoch);
             if let Some(mut s) = imu {
                 stamp_imu(&mut s, epoch);
+                if ctx.bench.is_some() {
+                    // Bench: publish_ns is the actual publish time.
+                    s.publish_ns = now_ns();
+                }
                 p.imu.publish(&s)?;
             }
             p.truth.publish(&truth)?;
             let now = now_ns();
+            let mut got = false;
+            for c in hold.take() {
+                ctx.status.worst_latency_ns = ctx
+                    .status
+                    .worst_latency_ns
+                    .max(now.saturating_sub(c.header.source_stamp_ns));
+                io.apply(c);
+                got = true;
+            }
             while let Some(c) = p.cmd.receive()? {
+                if let Some(b) = ctx.bench.as_mut() {
+                    b.on_command(&c, now_ns());
+                }
                 ctx.status.worst_latency_ns = ctx
                     .status
                     .worst_latency_ns
                     .max(now.saturating_sub(c.header.source_stamp_ns));
                 io.apply(&c);
+                got = true;
             }
+            // Command watchdog in plant time (attitude dead or frozen → the
+            // safe output; in sim the vehicle falls and the event is recorded).
+            let t = k * step_ns;
+            if got {
+                wd.on_command(t);
+            } else if let Some(safe) = wd.poll(t) {
+                io.apply(&safe);
+            }
+            drain_events(ctx, &mut wd);
             io.step();
             k += 1;
             ctx.status.loops += 1;

@@ -39,9 +39,14 @@
 //!   creating all its ports, so nothing published afterwards is missed).
 
 pub mod attitude;
+pub mod bench_hooks;
+pub mod failsafe_hooks;
+pub mod fault_inject;
 pub mod guidance;
 pub mod io;
+pub mod telemetry;
 pub mod vision;
+pub mod vision_net;
 
 use anyhow::Context;
 use kestrel_bus::msg::{ProcessStatus, mode, process_id};
@@ -60,13 +65,23 @@ pub enum Role {
     Attitude,
     /// Slow loop: position law (16)–(19) on every pose (or at a fixed rate).
     Guidance,
-    /// Pose source: the simulated camera.
+    /// Pose source: the simulated camera, MAVLink ingest or a replay (`[vision] source`).
     Vision,
+    /// Optional MAVLink ground-station link (`[telemetry] enabled`; see
+    /// [`telemetry`]): listens to the flight topics, publishes operator
+    /// setpoints; never in the attitude loop's path.
+    Telemetry,
 }
 
 impl Role {
     /// All roles, in the order the launcher stops them (motors first).
-    pub const STOP_ORDER: [Role; 4] = [Role::Attitude, Role::Io, Role::Guidance, Role::Vision];
+    pub const STOP_ORDER: [Role; 5] = [
+        Role::Attitude,
+        Role::Io,
+        Role::Guidance,
+        Role::Vision,
+        Role::Telemetry,
+    ];
 
     /// The process name (`"io"`, ...), also its iceoryx2 node name and the
     /// `kestrel process` argument.
@@ -76,6 +91,7 @@ impl Role {
             Role::Attitude => "attitude",
             Role::Guidance => "guidance",
             Role::Vision => "vision",
+            Role::Telemetry => "telemetry",
         }
     }
 
@@ -86,14 +102,13 @@ impl Role {
             Role::Attitude => process_id::ATTITUDE,
             Role::Guidance => process_id::GUIDANCE,
             Role::Vision => process_id::VISION,
+            Role::Telemetry => process_id::TELEMETRY,
         }
     }
 
-    /// The role of a `process_id`, if it is one of the four.
+    /// The role of a `process_id`, if it is one of the five.
     pub fn from_id(id: u32) -> Option<Role> {
-        [Role::Io, Role::Attitude, Role::Guidance, Role::Vision]
-            .into_iter()
-            .find(|r| r.id() == id)
+        Role::STOP_ORDER.into_iter().find(|r| r.id() == id)
     }
 
     /// The configured loop rate of the role, Hz: io = plant rate, attitude =
@@ -105,6 +120,7 @@ impl Role {
             Role::Attitude => cfg.imu_rate_hz(),
             Role::Guidance => cfg.guidance_rate_hz(),
             Role::Vision => cfg.camera_rate_hz(),
+            Role::Telemetry => telemetry::LOOP_RATE_HZ,
         }
     }
 
@@ -114,6 +130,7 @@ impl Role {
             Role::Attitude => &cfg.processes.attitude,
             Role::Guidance => &cfg.processes.guidance,
             Role::Vision => &cfg.processes.vision,
+            Role::Telemetry => &cfg.processes.telemetry,
         }
     }
 }
@@ -160,6 +177,13 @@ pub struct ProcessArgs {
     /// Override `scenario.duration_s` (simulated seconds).
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub duration_s: Option<f64>,
+    /// `kestrel bench`: record hop/loop histograms and write them to DIR at
+    /// exit (realtime only; see [`bench_hooks`]).
+    #[arg(long, value_name = "DIR", hide = true)]
+    pub bench_dir: Option<PathBuf>,
+    /// `kestrel bench`: record nothing during the first S wall-clock seconds.
+    #[arg(long, value_name = "S", default_value_t = 0.0, hide = true)]
+    pub bench_warmup_s: f64,
 }
 
 /// `kestrel process <role> ...` (hidden multi-call form).
@@ -208,6 +232,18 @@ pub fn load_config(
 /// an instance must agree): only real-time flights with `wait_strategy = "event"`.
 pub fn bus_events(cfg: &StackConfig) -> bool {
     cfg.stack.timing == Timing::Realtime && cfg.stack.wait_strategy == WaitStrategySetting::Event
+}
+
+/// Bus options of node `node` for this configuration: its instance, its
+/// private root directory (`stack.root_dir`, else the bus default
+/// `kestrel_bus::default_root_dir(instance)`: every process, the launcher and
+/// `kestrel goto` of one instance thus agree) and the event mode.
+pub fn bus_options(cfg: &StackConfig, node: &str) -> BusOptions {
+    let o = BusOptions::new(cfg.stack.instance.clone(), node).with_events(bus_events(cfg));
+    match &cfg.stack.root_dir {
+        Some(dir) => o.with_root_dir(dir.clone()),
+        None => o,
+    }
 }
 
 /// The bus wait strategy of the configuration (real-time mode).
@@ -350,6 +386,8 @@ pub struct Ctx {
     pub lockstep: bool,
     /// Status publisher.
     pub status: StatusReporter,
+    /// `kestrel bench` recorder (`--bench-dir`, realtime only), else `None`.
+    pub bench: Option<bench_hooks::BenchHooks>,
 }
 
 impl Ctx {
@@ -381,10 +419,8 @@ pub fn open(role: Role, args: &ProcessArgs) -> anyhow::Result<Ctx> {
         args.timing,
         args.duration_s,
     )?;
-    let bus = Bus::open(
-        &BusOptions::new(cfg.stack.instance.clone(), role.name()).with_events(bus_events(&cfg)),
-    )
-    .with_context(|| format!("{}: cannot open the bus", role.name()))?;
+    let bus = Bus::open(&bus_options(&cfg, role.name()))
+        .with_context(|| format!("{}: cannot open the bus", role.name()))?;
     let shutdown = ShutdownFlag::install().context("cannot install the SIGINT/SIGTERM handler")?;
     let sec = role.section(&cfg);
     let settings = kestrel_rt::RtSettings {
@@ -396,6 +432,20 @@ pub fn open(role: Role, args: &ProcessArgs) -> anyhow::Result<Ctx> {
     tracing::info!(process = role.name(), rt = %report, "RT settings");
     let status = StatusReporter::new(&bus, role.id(), role.configured_rate_hz(&cfg))?;
     let lockstep = cfg.stack.timing == Timing::Lockstep;
+    let bench = match &args.bench_dir {
+        Some(dir) if !lockstep => Some(bench_hooks::BenchHooks::new(
+            role,
+            dir,
+            args.bench_warmup_s,
+            // Loop rate: vision iterates on every PlantTruth.
+            match role {
+                Role::Vision => cfg.plant.step_hz,
+                _ => role.configured_rate_hz(&cfg),
+            },
+            &report,
+        )?),
+        _ => None,
+    };
     tracing::info!(
         process = role.name(),
         instance = %cfg.stack.instance,
@@ -410,6 +460,7 @@ pub fn open(role: Role, args: &ProcessArgs) -> anyhow::Result<Ctx> {
         role,
         lockstep,
         status,
+        bench,
     })
 }
 
@@ -451,7 +502,13 @@ pub fn run(role: Role, args: &ProcessArgs) -> anyhow::Result<()> {
         Role::Attitude => attitude::run(&mut ctx),
         Role::Guidance => guidance::run(&mut ctx),
         Role::Vision => vision::run(&mut ctx),
+        Role::Telemetry => telemetry::run(&mut ctx),
     };
+    if let Some(b) = &ctx.bench
+        && let Err(e) = b.finish()
+    {
+        tracing::warn!(error = %format!("{e:#}"), "cannot write the bench histograms");
+    }
     ctx.status.mode = mode::STOPPING;
     if let Err(e) = &r {
         let text = format!("{e:#}");
@@ -489,6 +546,7 @@ pub fn main_for(role: Role) -> ExitCode {
         Role::Attitude => "kestrel-attitude",
         Role::Guidance => "kestrel-guidance",
         Role::Vision => "kestrel-vision",
+        Role::Telemetry => "kestrel-telemetry",
     };
     let cmd = ProcessArgs::augment_args(Command::new(name));
     let args = match cmd

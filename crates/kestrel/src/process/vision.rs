@@ -23,6 +23,21 @@ use kestrel_nodes::{PoseSource, VisionSim};
 /// # Errors
 /// Parameter or bus errors.
 pub fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
+    // `[vision] source`: mavlink and replay live in `vision_net`.
+    match ctx.cfg.vision.source {
+        kestrel_config::VisionSource::Sim => {}
+        kestrel_config::VisionSource::Mavlink => return super::vision_net::run_mavlink(ctx),
+        kestrel_config::VisionSource::Replay => {
+            let source = super::vision_net::ReplaySource::from_config(&ctx.cfg)?;
+            let mut truth = ctx.bus.subscriber_with_buffer::<PlantTruth>(128)?;
+            let mut pose = ctx.bus.publisher::<PoseSample>()?;
+            return if ctx.lockstep {
+                lockstep(ctx, source, &mut truth, &mut pose)
+            } else {
+                realtime(ctx, source, &mut truth, &mut pose)
+            };
+        }
+    }
     let source = VisionSim::new(ctx.cfg.camera_params(), ctx.cfg.plant.step_hz)
         .context("vision: invalid camera parameters")?;
     let mut truth = ctx.bus.subscriber_with_buffer::<PlantTruth>(128)?;
@@ -41,6 +56,7 @@ fn lockstep<S: PoseSource>(
     pose: &mut Publisher<PoseSample>,
 ) -> anyhow::Result<()> {
     let mut ack = ctx.bus.publisher_on::<LockstepAck>("vision")?;
+    let mut inject = super::fault_inject::PoseInjector::from_config(&ctx.cfg);
     let step_ns = ctx.step_ns();
     let n = ctx.cfg.duration_ticks();
     ctx.status.mode = mode::NORMAL;
@@ -57,6 +73,9 @@ fn lockstep<S: PoseSource>(
             if let Some(p) = source.on_truth(&t) {
                 pose.publish(&p)?;
                 ctx.status.rate_events += 1;
+                if let Some(bad) = inject.after(&p) {
+                    pose.publish(&bad)?;
+                }
             }
             ack.publish(&LockstepAck {
                 header: Header {
@@ -84,6 +103,7 @@ fn realtime<S: PoseSource>(
     waiter.attach(truth)?;
     let step_ns = ctx.step_ns();
     let mut first: Option<u64> = None;
+    let mut inject = super::fault_inject::PoseInjector::from_config(&ctx.cfg);
     let mut last_tick: Option<u64> = None;
     ctx.status.publish(now_ns());
     loop {
@@ -99,6 +119,9 @@ fn realtime<S: PoseSource>(
                         continue; // not newer on the camera's time line
                     }
                     last_tick = Some(tick);
+                    if let Some(b) = ctx.bench.as_mut() {
+                        b.loop_begin_event(t.header.stamp_ns, now_ns(), 0);
+                    }
                     let mut local = t;
                     local.header.stamp_ns = tick * step_ns;
                     ctx.status.loops += 1;
@@ -106,7 +129,14 @@ fn realtime<S: PoseSource>(
                         p.header.stamp_ns += f;
                         p.header.source_stamp_ns += f;
                         p.receive_ns += f;
+                        if ctx.bench.is_some() {
+                            // Bench: receive_ns is the pose's publish time.
+                            p.receive_ns = now_ns();
+                        }
                         pose.publish(&p)?;
+                        if let Some(bad) = inject.after(&p) {
+                            pose.publish(&bad)?;
+                        }
                         let now = now_ns();
                         let st = &mut ctx.status;
                         st.rate_events += 1;
@@ -114,6 +144,9 @@ fn realtime<S: PoseSource>(
                         st.worst_latency_ns = st
                             .worst_latency_ns
                             .max(now.saturating_sub(p.header.stamp_ns));
+                    }
+                    if let Some(b) = ctx.bench.as_mut() {
+                        b.loop_end();
                     }
                 }
             }

@@ -1,0 +1,324 @@
+//! `kestrel bench [--config config/sitl.toml] [--duration-s S] [--warmup-s S]
+//! [--wait event,poll,sleep_spin] [--rt off|on|both] [--cpus 0,1] [--priority P]
+//! [--imu-rate-hz R] [--camera-rate-hz R] [--no-baselines] [--json FILE] [--out DIR]`:
+//! latency benchmark of the running stack (issue 5).
+//!
+//! For each run (wait strategy × RT choice, [`kestrel_bench::BenchPlan::runs`])
+//! the real four processes fly the configuration in realtime mode with the
+//! sim io backend through the `kestrel fly` launcher
+//! ([`crate::cmd::fly::run`] with its hidden `--bench-dir`): the
+//! configuration is rewritten to `OUT/<run>/config.toml` (timing realtime,
+//! the run's wait strategy, rates, duration = warm-up + duration, a private
+//! bus instance, `[processes.*]` RT settings from `--priority`/`--cpus` when
+//! RT is on, none when off), each process records its hops and loop timing
+//! ([`crate::process::bench_hooks`]) into `OUT/<run>/hist/` (`.hlog` per
+//! histogram, `loop.<process>.json`, `rt.<process>.json`), and the flight
+//! files go to `OUT/<run>/flight/`. Then the transport baselines (raw
+//! iceoryx2, UDS, UDP; [`kestrel_bench::run_baselines`], peer = this
+//! executable's hidden `__bench-peer`) run in the same invocation, their
+//! histograms go to `OUT/baselines/*.hlog`. The terminal table and ratio /
+//! goal lines are printed, `OUT/bench.json` (and `--json FILE`) is written
+//! with schema `kestrel.bench.v1` (keys: [`kestrel_bench::report`]) and the
+//! percentile plots `OUT/latency_<run>.{svg,png}`.
+
+use crate::UsageError;
+use crate::process::{TimingArg, bench_hooks, load_config};
+use anyhow::Context;
+use kestrel_bench::{
+    BenchPlan, BenchReport, HistogramSet, PeerCommand, RtChoice, RtInfo, RunReport, RunSpec,
+};
+use kestrel_bus::WaitStrategy;
+use std::path::{Path, PathBuf};
+
+/// `--wait` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum WaitArg {
+    /// Block on iceoryx2 events.
+    Event,
+    /// Busy-poll the queues.
+    Poll,
+    /// Sleep, then spin `stack.spin_us` before the expected sample.
+    #[value(name = "sleep_spin", alias = "sleep-spin")]
+    SleepSpin,
+}
+
+/// `--rt` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RtArg {
+    /// Default scheduler, no pinning.
+    Off,
+    /// SCHED_FIFO at `--priority`, pinned to `--cpus`, mlockall (where permitted).
+    On,
+    /// Every run without, then with RT.
+    Both,
+}
+
+/// Arguments of `kestrel bench`.
+#[derive(Debug, clap::Args)]
+pub struct BenchArgs {
+    /// Stack configuration file (TOML).
+    #[arg(long, value_name = "FILE", default_value = "config/sitl.toml")]
+    pub config: PathBuf,
+    /// Measured duration of each run and each baseline, s (after the warm-up).
+    #[arg(long, value_name = "S", default_value_t = 10.0)]
+    pub duration_s: f64,
+    /// Warm-up of each run / baseline that is not recorded, s.
+    #[arg(long, value_name = "S", default_value_t = 1.0)]
+    pub warmup_s: f64,
+    /// Wait strategies to run, comma separated.
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "event,poll,sleep_spin"
+    )]
+    pub wait: Vec<WaitArg>,
+    /// Real-time settings: off, on or both.
+    #[arg(long, value_enum, default_value = "off")]
+    pub rt: RtArg,
+    /// CPUs to pin io, attitude, guidance, vision to with RT on (comma separated).
+    #[arg(long, value_delimiter = ',', value_name = "LIST")]
+    pub cpus: Vec<usize>,
+    /// SCHED_FIFO priority with RT on, 1..=99.
+    #[arg(long, value_name = "P", default_value_t = 80)]
+    pub priority: u8,
+    /// IMU / attitude-loop rate, Hz (default: the configuration's); also the baselines' rate.
+    #[arg(long, value_name = "R")]
+    pub imu_rate_hz: Option<f64>,
+    /// Camera rate, Hz (default: the configuration's).
+    #[arg(long, value_name = "R")]
+    pub camera_rate_hz: Option<f64>,
+    /// Skip the raw-iceoryx2 / UDS / UDP baselines.
+    #[arg(long)]
+    pub no_baselines: bool,
+    /// Also write the JSON report (schema kestrel.bench.v1) to FILE.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// Output directory (default: runs/bench-<unix time>).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+/// The plan of `args` for configuration `cfg`.
+fn plan_of(args: &BenchArgs, cfg: &kestrel_config::StackConfig) -> BenchPlan {
+    let spin_us = cfg.stack.spin_us;
+    BenchPlan {
+        duration_s: args.duration_s,
+        warmup_s: args.warmup_s,
+        imu_rate_hz: args.imu_rate_hz.unwrap_or_else(|| cfg.imu_rate_hz()),
+        camera_rate_hz: args.camera_rate_hz.unwrap_or_else(|| cfg.camera_rate_hz()),
+        wait_strategies: args
+            .wait
+            .iter()
+            .map(|w| match w {
+                WaitArg::Event => WaitStrategy::Event,
+                WaitArg::Poll => WaitStrategy::Poll,
+                WaitArg::SleepSpin => WaitStrategy::SleepSpin { spin_us },
+            })
+            .collect(),
+        rt: match args.rt {
+            RtArg::Off => RtChoice::Off,
+            RtArg::On => RtChoice::On,
+            RtArg::Both => RtChoice::Both,
+        },
+        cpus: args.cpus.clone(),
+        priority: args.priority,
+        baselines: !args.no_baselines,
+    }
+}
+
+fn table<'a>(t: &'a mut toml::Table, key: &str) -> &'a mut toml::Table {
+    let v = t
+        .entry(key.to_string())
+        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    if !v.is_table() {
+        *v = toml::Value::Table(toml::Table::new());
+    }
+    match v {
+        toml::Value::Table(t) => t,
+        _ => unreachable!("just made a table"),
+    }
+}
+
+/// The configuration of one run: `base` with the run's overrides.
+fn run_config(
+    base: &toml::Table,
+    plan: &BenchPlan,
+    spec: RunSpec,
+    instance: &str,
+) -> anyhow::Result<String> {
+    let mut t = base.clone();
+    let stack = table(&mut t, "stack");
+    stack.insert("timing".into(), "realtime".into());
+    stack.insert("instance".into(), instance.into());
+    stack.insert(
+        "wait_strategy".into(),
+        kestrel_bench::wait_key(spec.wait_strategy).into(),
+    );
+    table(&mut t, "scenario").insert(
+        "duration_s".into(),
+        (plan.warmup_s + plan.duration_s).into(),
+    );
+    table(&mut t, "imu").insert("rate_hz".into(), plan.imu_rate_hz.into());
+    table(&mut t, "camera").insert("rate_hz".into(), plan.camera_rate_hz.into());
+    let procs = table(&mut t, "processes");
+    for (i, role) in ["io", "attitude", "guidance", "vision"].iter().enumerate() {
+        let s = plan.rt_settings(spec.rt, i);
+        let sec = table(procs, role);
+        sec.remove("rt_priority");
+        sec.remove("cpu");
+        if let Some(p) = s.rt_priority {
+            sec.insert("rt_priority".into(), i64::from(p).into());
+        }
+        if let Some(c) = s.cpu {
+            sec.insert("cpu".into(), i64::try_from(c).unwrap_or(i64::MAX).into());
+        }
+        sec.insert("mlockall".into(), s.mlockall.into());
+    }
+    Ok(toml::to_string(&t)?)
+}
+
+/// Run one stack run; returns its report and histograms.
+fn run_stack(
+    out: &Path,
+    base: &toml::Table,
+    plan: &BenchPlan,
+    spec: RunSpec,
+    index: usize,
+) -> anyhow::Result<(RunReport, HistogramSet)> {
+    let key = spec.key();
+    let dir = out.join(&key);
+    let hist = dir.join("hist");
+    std::fs::create_dir_all(&hist).with_context(|| format!("cannot create {}", hist.display()))?;
+    let instance = format!("kbench-{}-{index}", std::process::id());
+    let cfg_path = dir.join("config.toml");
+    std::fs::write(&cfg_path, run_config(base, plan, spec, &instance)?)
+        .with_context(|| format!("cannot write {}", cfg_path.display()))?;
+    // Validate before starting anything (a bad rate is a configuration error).
+    load_config(&cfg_path, None, Some(TimingArg::Realtime), None)?;
+    let flight = dir.join("flight");
+    let argv: Vec<std::ffi::OsString> = vec![
+        "fly".into(),
+        "--config".into(),
+        cfg_path.clone().into_os_string(),
+        "--out".into(),
+        flight.into_os_string(),
+        "--no-plot".into(),
+        "--bench-dir".into(),
+        hist.clone().into_os_string(),
+        "--bench-warmup-s".into(),
+        format!("{:?}", plan.warmup_s).into(),
+    ];
+    let fly_args = {
+        use clap::{Args, FromArgMatches};
+        let m = crate::cmd::fly::FlyArgs::augment_args(clap::Command::new("fly"))
+            .try_get_matches_from(argv)
+            .context("internal: cannot build the fly arguments")?;
+        crate::cmd::fly::FlyArgs::from_arg_matches(&m)?
+    };
+    eprintln!(
+        "kestrel bench: run {key} ({} s + {} s warm-up)",
+        plan.duration_s, plan.warmup_s
+    );
+    crate::cmd::fly::run(&fly_args).with_context(|| format!("bench run {key}"))?;
+    let set = HistogramSet::read_logs(&hist)
+        .with_context(|| format!("cannot read the histograms of {}", hist.display()))?;
+    let loops = kestrel_bench::read_loop_counters(&hist)?;
+    let rts = bench_hooks::read_rt_files(&hist);
+    let rt = RtInfo {
+        requested: spec.rt,
+        applied: spec.rt && rts.len() == 4 && rts.values().all(|r| r.applied),
+        detail: rts
+            .iter()
+            .map(|(p, r)| format!("{p}: {}", r.detail))
+            .collect::<Vec<_>>()
+            .join("; "),
+    };
+    Ok((RunReport::new(spec, rt, &set, loops), set))
+}
+
+/// Run `kestrel bench`.
+///
+/// # Errors
+/// Bad options or configuration (exit code 2), a failed run or baseline.
+pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
+    let cfg = load_config(&args.config, None, Some(TimingArg::Realtime), None)?;
+    let plan = plan_of(args, &cfg);
+    plan.validate().map_err(|e| UsageError(e.to_string()))?;
+    let text = std::fs::read_to_string(&args.config)
+        .with_context(|| format!("cannot read {}", args.config.display()))?;
+    let base: toml::Table =
+        toml::from_str(&text).with_context(|| format!("cannot parse {}", args.config.display()))?;
+    let out = match &args.out {
+        Some(d) => d.clone(),
+        None => {
+            let secs = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_secs());
+            PathBuf::from("runs").join(format!("bench-{secs}"))
+        }
+    };
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let out = out
+        .canonicalize()
+        .with_context(|| format!("cannot resolve {}", out.display()))?;
+    let exe = std::env::current_exe().context("cannot find the kestrel executable")?;
+
+    let mut runs = Vec::new();
+    let mut sets = Vec::new();
+    for (i, spec) in plan.runs().into_iter().enumerate() {
+        let (r, set) = run_stack(&out, &base, &plan, spec, i)?;
+        runs.push(r);
+        sets.push((spec, set));
+    }
+    let peer = PeerCommand {
+        program: exe,
+        args: vec!["__bench-peer".into()],
+    };
+    let show = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    if plan.baselines {
+        eprintln!("kestrel bench: baselines (raw iceoryx2, UDS, UDP)");
+    }
+    let baselines = kestrel_bench::run_baselines(&plan, &peer, show)?;
+    let bdir = out.join("baselines");
+    if !baselines.is_empty() {
+        std::fs::create_dir_all(&bdir)
+            .with_context(|| format!("cannot create {}", bdir.display()))?;
+        for b in &baselines {
+            b.one_hop.write_log_file(&bdir)?;
+            b.two_hop.write_log_file(&bdir)?;
+        }
+    }
+    let report = BenchReport::new(plan, runs, &baselines);
+    print!("{}", report.to_terminal());
+    let json = out.join("bench.json");
+    report
+        .write_json(&json)
+        .with_context(|| format!("cannot write {}", json.display()))?;
+    if let Some(j) = &args.json {
+        report
+            .write_json(j)
+            .with_context(|| format!("cannot write {}", j.display()))?;
+    }
+    let refs: Vec<(RunSpec, &HistogramSet)> = sets.iter().map(|(s, h)| (*s, h)).collect();
+    let plots = kestrel_bench::write_plots(&refs, &baselines, &out)?;
+    println!(
+        "kestrel bench: report {}{}, {} plot files and the .hlog histograms in {}",
+        json.display(),
+        args.json
+            .as_ref()
+            .map_or_else(String::new, |j| format!(" and {}", j.display())),
+        plots.len(),
+        out.display()
+    );
+    Ok(())
+}
+
+/// The hidden `kestrel __bench-peer ...`: the baselines' peer process.
+///
+/// # Errors
+/// Bad arguments or a broken link.
+pub fn peer(args: &[String]) -> anyhow::Result<()> {
+    kestrel_bench::peer_main(args)?;
+    Ok(())
+}

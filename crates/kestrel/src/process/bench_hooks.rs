@@ -1,0 +1,310 @@
+//! Hop and loop recording for `kestrel bench` (issue 5), active only when a
+//! process is started with `--bench-dir DIR` (the launcher passes it for
+//! `kestrel bench`; `kestrel fly` never does, so ordinary flights are
+//! untouched).
+//!
+//! Each process owns one [`BenchHooks`] holding a preallocated
+//! [`HopRecorder`]; every `on_*` / `loop_*` method is allocation-, lock- and
+//! log-free. At exit [`BenchHooks::finish`] writes the histograms
+//! (`DIR/<name>.hlog`), the loop counters (`DIR/loop.<process>.json`) and
+//! the RT outcome (`DIR/rt.<process>.json`, [`RtFile`]).
+//!
+//! # What is measured (all `CLOCK_MONOTONIC` ns)
+//! In bench mode the publishers stamp the *actual publish time* into the
+//! field each hop starts from (in ordinary realtime flights these fields hold
+//! the nominal tick time instead):
+//! `ImuSample.publish_ns` (io), `ActuatorCommand.header.stamp_ns` (attitude),
+//! `AttitudeSetpoint.header.stamp_ns` (guidance), `PoseSample.receive_ns`
+//! (vision). Consequence: a bench run's `trajectory.csv` may associate a
+//! command or setpoint with the next plant row (the bench does not use it).
+//!
+//! | histogram | recorded by | from | to |
+//! |---|---|---|---|
+//! | `hop.imu_to_attitude` | attitude | `ImuSample.publish_ns` | receipt |
+//! | `hop.setpoint_to_attitude` | attitude | `AttitudeSetpoint.header.stamp_ns` | first control step using it (next IMU sample) |
+//! | `hop.actuator_to_io` | io | `ActuatorCommand.header.stamp_ns` | receipt |
+//! | `e2e.sensor_to_motor` | io | `ImuSample.header.stamp_ns` (measurement, via `ActuatorCommand.header.source_stamp_ns`) | io takes the command |
+//! | `e2e.camera_to_motor` | io | pose capture (`ActuatorCommand.pose_stamp_ns`) | io takes the first command using that pose |
+//! | `hop.pose_to_guidance` | guidance | `PoseSample.receive_ns` | receipt |
+//! | `loop.<process>.*` | each | see [`HopRecorder::with_loop`] | |
+//!
+//! "io takes the command": in bench mode io checks for commands between its
+//! plant ticks every [`POLL_SLEEP_NS`] and stamps each when it sees it —
+//! the moment a hardware backend would write it to the ESCs. The sim backend
+//! still holds it until its next plant step, exactly as in an ordinary flight
+//! (the held commands are applied at the same point, in the same order), so
+//! the simulated dynamics are unchanged.
+
+use super::Role;
+use anyhow::Context;
+use kestrel_bench::{HopId, HopRecorder};
+use kestrel_bus::msg::ActuatorCommand;
+use kestrel_rt::{RtReport, Tick, cpu_time_ns};
+use std::path::{Path, PathBuf};
+
+/// Content of `DIR/rt.<process>.json`: the process's RT outcome.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct RtFile {
+    /// Whether any RT setting (SCHED_FIFO, CPU, mlockall) was requested.
+    pub requested: bool,
+    /// Every requested setting was applied.
+    pub applied: bool,
+    /// `kestrel_rt::RtReport`'s one-line description.
+    pub detail: String,
+}
+
+/// File name of a process's RT outcome in a bench directory.
+pub fn rt_file(process: &str) -> String {
+    format!("rt.{process}.json")
+}
+
+/// io stops waiting for commands this long before its next plant deadline, ns.
+pub const WAIT_GUARD_NS: u64 = 20_000;
+
+/// io checks for commands between plant ticks every this many ns (sleeping in
+/// between, whatever the run's wait strategy) rather than blocking on an
+/// iceoryx2 listener, whose timeouts overshoot by up to ~1 ms on this system,
+/// or spinning; `hop.actuator_to_io` and the e2e figures thus have this
+/// resolution (plus the wake-up latency of a 20 µs sleep).
+pub const POLL_SLEEP_NS: u64 = 20_000;
+
+/// Capacity of io's command hold (commands taken between two plant ticks).
+pub const HOLD_CAPACITY: usize = 16;
+
+/// Commands io took between plant ticks, applied at the next tick
+/// (fixed array, no allocation).
+#[derive(Debug, Clone, Copy)]
+pub struct CommandHold {
+    buf: [ActuatorCommand; HOLD_CAPACITY],
+    len: usize,
+}
+
+impl Default for CommandHold {
+    fn default() -> Self {
+        Self {
+            buf: [ActuatorCommand::default(); HOLD_CAPACITY],
+            len: 0,
+        }
+    }
+}
+
+impl CommandHold {
+    /// Whether no more command fits.
+    pub fn is_full(&self) -> bool {
+        self.len == HOLD_CAPACITY
+    }
+
+    /// Keep `c` (ignored when full: check [`is_full`](Self::is_full) first).
+    pub fn push(&mut self, c: ActuatorCommand) {
+        if self.len < HOLD_CAPACITY {
+            self.buf[self.len] = c;
+            self.len += 1;
+        }
+    }
+
+    /// The held commands in arrival order; empties the hold.
+    pub fn take(&mut self) -> &[ActuatorCommand] {
+        let n = self.len;
+        self.len = 0;
+        &self.buf[..n]
+    }
+}
+
+/// The bench recorder of one process (see the module docs).
+#[derive(Debug)]
+pub struct BenchHooks {
+    rec: HopRecorder,
+    dir: PathBuf,
+    /// Nothing is recorded before this time (warm-up), ns.
+    from_ns: u64,
+    period_ns: u64,
+    cpu_start_ns: u64,
+    tick: Option<Tick>,
+    event_index: u64,
+    last_pose_stamp_ns: u64,
+    pending_setpoint_ns: u64,
+    rt: RtFile,
+}
+
+impl BenchHooks {
+    /// Hooks of `role` writing to `dir` (created), recording hops after
+    /// `warmup_s` s from now, with loop timing at `rate_hz` (Hz).
+    ///
+    /// # Errors
+    /// `dir` cannot be created, or `rate_hz` / the process name is invalid.
+    pub fn new(
+        role: Role,
+        dir: &Path,
+        warmup_s: f64,
+        rate_hz: f64,
+        rt: &RtReport,
+    ) -> anyhow::Result<Self> {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create the bench directory {}", dir.display()))?;
+        let hops: &[HopId] = match role {
+            Role::Io => &[
+                HopId::ActuatorToIo,
+                HopId::SensorToMotor,
+                HopId::CameraToMotor,
+            ],
+            Role::Attitude => &[HopId::ImuToAttitude, HopId::SetpointToAttitude],
+            Role::Guidance => &[HopId::PoseToGuidance],
+            Role::Vision | Role::Telemetry => &[],
+        };
+        let rec = HopRecorder::new(role.name(), hops)?.with_loop(rate_hz)?;
+        let warmup_ns = if warmup_s.is_finite() && warmup_s > 0.0 {
+            (warmup_s * 1e9) as u64
+        } else {
+            0
+        };
+        let r = rt.requested;
+        Ok(Self {
+            rec,
+            dir: dir.to_path_buf(),
+            from_ns: kestrel_bus::now_ns().saturating_add(warmup_ns),
+            period_ns: (1e9 / rate_hz).round() as u64,
+            cpu_start_ns: 0,
+            tick: None,
+            event_index: 0,
+            last_pose_stamp_ns: 0,
+            pending_setpoint_ns: 0,
+            rt: RtFile {
+                requested: r.rt_priority.is_some() || r.cpu.is_some() || r.mlockall,
+                applied: rt.all_applied(),
+                detail: rt.to_string(),
+            },
+        })
+    }
+
+    /// Record hop `id` with loss detection from `seq` (after the warm-up).
+    #[inline]
+    fn hop_seq(&mut self, id: HopId, seq: u64, from_ns: u64, to_ns: u64) {
+        if to_ns >= self.from_ns {
+            self.rec.record_hop_seq(id, seq, from_ns, to_ns);
+        }
+    }
+
+    /// Record hop `id` (after the warm-up).
+    #[inline]
+    fn hop(&mut self, id: HopId, from_ns: u64, to_ns: u64) {
+        if to_ns >= self.from_ns {
+            self.rec.record_hop(id, from_ns, to_ns);
+        }
+    }
+
+    /// attitude: an `ImuSample` (`seq`, published at `publish_ns`) received at `now`.
+    #[inline]
+    pub fn on_imu(&mut self, seq: u64, publish_ns: u64, now: u64) {
+        self.hop_seq(HopId::ImuToAttitude, seq, publish_ns, now);
+    }
+
+    /// attitude: a new `AttitudeSetpoint` stamped `stamp_ns` was received; it
+    /// is "used" at the next [`on_control_step`](Self::on_control_step).
+    #[inline]
+    pub fn on_setpoint(&mut self, stamp_ns: u64) {
+        self.pending_setpoint_ns = stamp_ns;
+    }
+
+    /// attitude: a control step ran at `now` (with the newest setpoint).
+    #[inline]
+    pub fn on_control_step(&mut self, now: u64) {
+        if self.pending_setpoint_ns != 0 {
+            let s = self.pending_setpoint_ns;
+            self.pending_setpoint_ns = 0;
+            self.hop(HopId::SetpointToAttitude, s, now);
+        }
+    }
+
+    /// io: took command `c` at `now`.
+    #[inline]
+    pub fn on_command(&mut self, c: &ActuatorCommand, now: u64) {
+        self.hop_seq(HopId::ActuatorToIo, c.header.seq, c.header.stamp_ns, now);
+        if c.armed != 0 && c.header.source_stamp_ns != 0 {
+            self.hop(HopId::SensorToMotor, c.header.source_stamp_ns, now);
+        }
+        if c.pose_stamp_ns != 0 && c.pose_stamp_ns > self.last_pose_stamp_ns {
+            self.last_pose_stamp_ns = c.pose_stamp_ns;
+            self.hop(HopId::CameraToMotor, c.pose_stamp_ns, now);
+        }
+    }
+
+    /// guidance: a `PoseSample` (`seq`, produced at `receive_ns`) received at `now`.
+    #[inline]
+    pub fn on_pose(&mut self, seq: u64, receive_ns: u64, now: u64) {
+        self.hop_seq(HopId::PoseToGuidance, seq, receive_ns, now);
+    }
+
+    /// Start of a paced loop iteration (io: the pacer's tick).
+    #[inline]
+    pub fn loop_begin(&mut self, tick: Tick) {
+        self.tick = Some(tick);
+        self.cpu_start_ns = cpu_time_ns();
+    }
+
+    /// Start of an input-driven loop iteration: the input was due at
+    /// `due_ns` and the process woke at `now`; `missed` inputs were skipped.
+    #[inline]
+    pub fn loop_begin_event(&mut self, due_ns: u64, now: u64, missed: u64) {
+        let late_ns = now.saturating_sub(due_ns);
+        self.event_index += 1 + missed;
+        self.loop_begin(Tick {
+            index: self.event_index,
+            deadline_ns: now - late_ns,
+            late_ns,
+            overrun: late_ns >= self.period_ns || missed > 0,
+            missed,
+        });
+    }
+
+    /// End of the iteration begun by `loop_begin*`: records it (after the
+    /// warm-up) with its thread CPU time.
+    #[inline]
+    pub fn loop_end(&mut self) {
+        if let Some(t) = self.tick.take() {
+            let cpu = cpu_time_ns().saturating_sub(self.cpu_start_ns);
+            if t.deadline_ns >= self.from_ns {
+                self.rec.record_loop(&t, cpu);
+            }
+        }
+    }
+
+    /// At exit: write the histograms, loop counters and RT outcome to the
+    /// bench directory. Returns the files written.
+    ///
+    /// # Errors
+    /// A file cannot be written.
+    pub fn finish(&self) -> anyhow::Result<Vec<PathBuf>> {
+        let mut files = self.rec.write_to(&self.dir)?;
+        let path = self.dir.join(rt_file(self.rec.process()));
+        std::fs::write(&path, serde_json::to_string_pretty(&self.rt)?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        files.push(path);
+        Ok(files)
+    }
+}
+
+/// Read every `rt.<process>.json` of a bench directory: process → outcome.
+pub fn read_rt_files(dir: &Path) -> std::collections::BTreeMap<String, RtFile> {
+    let mut out = std::collections::BTreeMap::new();
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return out;
+    };
+    for e in rd.flatten() {
+        let p = e.path();
+        let Some(name) = p.file_name().and_then(|f| f.to_str()) else {
+            continue;
+        };
+        let Some(process) = name
+            .strip_prefix("rt.")
+            .and_then(|s| s.strip_suffix(".json"))
+        else {
+            continue;
+        };
+        if let Ok(text) = std::fs::read_to_string(&p)
+            && let Ok(r) = serde_json::from_str::<RtFile>(&text)
+        {
+            out.insert(process.to_string(), r);
+        }
+    }
+    out
+}
