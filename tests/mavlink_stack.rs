@@ -128,7 +128,7 @@ fn bridge(config: &Path, inst: &str, port: u16, frame: &str, extra: &[&str]) -> 
 }
 
 /// SIGTERM our own child, then reap it (its output for messages).
-fn stop(mut child: Child) -> String {
+fn stop(child: Child) -> String {
     let _ = Command::new("kill")
         .arg("-TERM")
         .arg(child.id().to_string())
@@ -336,7 +336,7 @@ fn telemetry_is_watched_and_commanded_by_a_gcs() {
     };
     assert_eq!(ack(21), 0, "MAV_CMD_NAV_LAND accepted: {r}");
     assert_eq!(ack(400), 0, "ARM while armed accepted: {r}");
-    assert_eq!(ack(184), 3, "DO_SET_SERVO unsupported: {r}");
+    assert_eq!(ack(183), 3, "DO_SET_SERVO unsupported: {r}");
     let texts = r["statustext"].to_string();
     assert!(texts.contains("type_mask"), "refused velocity target reported: {r}");
 

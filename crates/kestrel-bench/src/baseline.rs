@@ -237,7 +237,7 @@ pub enum BaselineError {
     },
     /// Opening the iceoryx2 bus failed.
     #[error("open iceoryx2 node: {0}")]
-    Bus(#[from] kestrel_bus::OpenError),
+    Bus(Box<kestrel_bus::OpenError>),
     /// A raw iceoryx2 operation failed.
     #[error(transparent)]
     Raw(#[from] RawError),
@@ -885,6 +885,12 @@ pub fn peer_main(args: &[String]) -> Result<(), BaselineError> {
                 }
             }
         }
+    }
+}
+
+impl From<kestrel_bus::OpenError> for BaselineError {
+    fn from(e: kestrel_bus::OpenError) -> Self {
+        BaselineError::Bus(Box::new(e))
     }
 }
 

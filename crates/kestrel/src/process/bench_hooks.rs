@@ -152,6 +152,15 @@ impl BenchHooks {
             Role::Vision | Role::Telemetry => &[],
         };
         let rec = HopRecorder::new(role.name(), hops)?.with_loop(rate_hz)?;
+        if role == Role::Io {
+            // io's 20 µs command checks: no 50 µs default timer slack.
+            // SAFETY: PR_SET_TIMERSLACK only changes the calling thread's
+            // timer slack; no memory is passed.
+            let rc = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) };
+            if rc != 0 {
+                tracing::debug!("cannot set the timer slack");
+            }
+        }
         let warmup_ns = if warmup_s.is_finite() && warmup_s > 0.0 {
             (warmup_s * 1e9) as u64
         } else {

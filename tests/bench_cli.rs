@@ -1,0 +1,227 @@
+//! `kestrel bench` end to end (short): every histogram has samples, the JSON
+//! report parses with all documented keys, the .hlog and plot files exist,
+//! and no process is left behind. No timing figure is asserted.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod fly_support;
+
+use std::path::Path;
+use std::process::Command;
+
+fn pid_alive(pid: u64) -> bool {
+    // A zombie would still have /proc/<pid>; check its state too.
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(s) => !s
+            .rsplit(')')
+            .next()
+            .is_some_and(|r| r.trim_start().starts_with('Z')),
+        Err(_) => false,
+    }
+}
+
+fn hlog_files(dir: &Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".hlog"))
+        .collect()
+}
+
+#[test]
+fn bench_short_run_writes_complete_report() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("bench");
+    let json = tmp.path().join("report.json");
+    let output = Command::new(fly_support::kestrel_bin())
+        .current_dir(fly_support::repo())
+        .args(["bench", "--config", "config/sitl.toml", "--duration-s", "2"])
+        .args(["--warmup-s", "0.5", "--wait", "poll,event", "--rt", "off"])
+        .arg("--out")
+        .arg(&out)
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        output.status.success(),
+        "kestrel bench failed: {}\nstdout:\n{stdout}\nstderr:\n{stderr}",
+        output.status
+    );
+    // Terminal table and ratio lines.
+    for needle in [
+        "p50 µs",
+        "p99.9 µs",
+        "lost",
+        "e2e.sensor_to_motor",
+        "== Ratios ==",
+        "== Goals",
+    ] {
+        assert!(
+            stdout.contains(needle),
+            "{needle:?} missing from:\n{stdout}"
+        );
+    }
+
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["schema"], "kestrel.bench.v1");
+    for k in [
+        "config",
+        "message_bytes",
+        "runs",
+        "baselines",
+        "ratios",
+        "goals",
+    ] {
+        assert!(v.get(k).is_some(), "top-level key {k} missing");
+    }
+    for k in [
+        "duration_s",
+        "warmup_s",
+        "imu_rate_hz",
+        "camera_rate_hz",
+        "wait_strategies",
+        "rt",
+        "cpus",
+        "priority",
+        "baselines",
+    ] {
+        assert!(v["config"].get(k).is_some(), "config.{k} missing");
+    }
+    let summary_keys = [
+        "p50_ns", "p90_ns", "p99_ns", "p999_ns", "max_ns", "min_ns", "mean_ns", "count", "lost",
+    ];
+    let runs = v["runs"].as_array().unwrap();
+    let keys: Vec<&str> = runs.iter().map(|r| r["key"].as_str().unwrap()).collect();
+    assert_eq!(keys, ["poll", "event"]);
+    let hops = [
+        "hop.imu_to_attitude",
+        "hop.actuator_to_io",
+        "hop.pose_to_guidance",
+        "hop.setpoint_to_attitude",
+        "e2e.sensor_to_motor",
+        "e2e.camera_to_motor",
+    ];
+    for run in runs {
+        let key = run["key"].as_str().unwrap();
+        for k in ["wait_strategy", "rt", "histograms", "loops"] {
+            assert!(run.get(k).is_some(), "runs[{key}].{k} missing");
+        }
+        for k in ["requested", "applied", "detail"] {
+            assert!(run["rt"].get(k).is_some(), "runs[{key}].rt.{k} missing");
+        }
+        let h = run["histograms"].as_object().unwrap();
+        let mut names: Vec<String> = hops.iter().map(|s| s.to_string()).collect();
+        for p in ["io", "attitude", "guidance", "vision"] {
+            for l in ["period_error", "wake_late", "cpu"] {
+                names.push(format!("loop.{p}.{l}"));
+            }
+        }
+        for name in &names {
+            let s = h
+                .get(name)
+                .unwrap_or_else(|| panic!("runs[{key}] has no histogram {name}"));
+            for k in summary_keys {
+                assert!(s.get(k).is_some(), "runs[{key}].{name}.{k} missing");
+            }
+            assert!(
+                s["count"].as_u64().unwrap() > 0,
+                "runs[{key}].{name} is empty"
+            );
+        }
+        let loops = run["loops"].as_object().unwrap();
+        for p in ["io", "attitude", "guidance", "vision"] {
+            let l = loops
+                .get(p)
+                .unwrap_or_else(|| panic!("runs[{key}].loops.{p} missing"));
+            for k in [
+                "rate_hz",
+                "period_ns",
+                "iterations",
+                "overruns",
+                "missed_periods",
+                "unrecorded_hops",
+            ] {
+                assert!(l.get(k).is_some(), "runs[{key}].loops.{p}.{k} missing");
+            }
+            assert_eq!(l["unrecorded_hops"], 0, "wiring bug in {p}");
+        }
+        // One .hlog per histogram in the run's directory.
+        let files = hlog_files(&out.join(key).join("hist"));
+        for name in &names {
+            assert!(
+                files.contains(&format!("{name}.hlog")),
+                "{key}: {name}.hlog missing"
+            );
+        }
+        // Plot of the run.
+        for ext in ["svg", "png"] {
+            let f = out.join(format!("latency_{key}.{ext}"));
+            assert!(
+                std::fs::metadata(&f).unwrap().len() > 0,
+                "{} missing",
+                f.display()
+            );
+        }
+    }
+    // Baselines: every transport for both waits, non-empty, with .hlog files.
+    let b = v["baselines"].as_object().unwrap();
+    let bfiles = hlog_files(&out.join("baselines"));
+    for t in ["iceoryx2", "uds", "udp"] {
+        for w in ["poll", "block"] {
+            let k = format!("{t}.{w}");
+            let e = b.get(&k).unwrap_or_else(|| panic!("baseline {k} missing"));
+            for hop in ["one_hop", "two_hop"] {
+                assert!(
+                    e[hop]["count"].as_u64().unwrap() > 0,
+                    "baseline {k}.{hop} empty"
+                );
+                assert!(
+                    bfiles.contains(&format!("baseline.{k}.{hop}.hlog")),
+                    "{k}.{hop}.hlog missing"
+                );
+            }
+        }
+    }
+    assert!(
+        v["ratios"]
+            .as_object()
+            .unwrap()
+            .contains_key("poll.sensor_to_motor_vs_iceoryx2_two_hop")
+    );
+    let goals = v["goals"].as_array().unwrap();
+    for g in goals {
+        for k in [
+            "name",
+            "description",
+            "value",
+            "target",
+            "comparison",
+            "met",
+        ] {
+            assert!(g.get(k).is_some(), "goal key {k} missing");
+        }
+    }
+    assert!(goals.iter().any(|g| g["name"] == "poll.poll_p99_us"));
+
+    // No process left behind: the flight processes of every run (pids in
+    // processes.json) are gone.
+    for key in ["poll", "event"] {
+        let procs: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(out.join(key).join("flight").join("processes.json")).unwrap(),
+        )
+        .unwrap();
+        let procs = procs.as_array().unwrap();
+        assert_eq!(procs.len(), 4, "{key}: {procs:?}");
+        for p in procs {
+            let pid = p["pid"].as_u64().unwrap();
+            assert!(
+                pid > 0 && !pid_alive(pid),
+                "{key}: process {pid} still running"
+            );
+        }
+    }
+}
