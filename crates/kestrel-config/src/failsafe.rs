@@ -10,7 +10,7 @@
 //! | ground contact while landing | — | disarm (`disarm_on_ground`) | explicit re-arm |
 //! | IMU stale at attitude | `imu_timeout_ms` | safe output | fresh IMU samples |
 //! | actuator command stale at io | `command_timeout_ms` | safe output (sim: the vehicle falls) | fresh commands |
-//! | vision lost (guidance) | `vision_timeout_ms` | hold the last thrust direction for `vision_hold_ms`, then LAND setpoints | valid poses |
+//! | vision lost (guidance) | `vision_timeout_ms` (< setpoint timeout) | hold the last thrust direction for `vision_hold_ms`, then LAND setpoints | valid poses |
 //!
 //! Frames: inertial with e3 **down** (so "up" is a smaller z).
 
@@ -45,7 +45,9 @@ pub struct FailsafeSection {
     #[serde(default = "d_command_timeout")]
     pub command_timeout_ms: f64,
     /// Guidance: no accepted pose for this long → vision lost, ms.
-    /// Must exceed the camera and guidance periods. Default 500.
+    /// Must exceed the camera and guidance periods, and stay below
+    /// `setpoint_timeout_ms` minus the guidance period and the camera latency
+    /// (so guidance's hold starts before attitude's landing failsafe). Default 250.
     #[serde(default = "d_vision_timeout")]
     pub vision_timeout_ms: f64,
     /// Guidance: how long the last thrust direction is held after vision is
@@ -83,7 +85,7 @@ fn d_command_timeout() -> f64 {
     50.0
 }
 fn d_vision_timeout() -> f64 {
-    500.0
+    250.0
 }
 fn d_vision_hold() -> f64 {
     1000.0
@@ -263,6 +265,17 @@ impl StackConfig {
             cam_ms.max(guid_ms),
             "the camera and guidance periods",
         )?;
+        // Guidance's setpoints are stamped with the pose they come from, so
+        // attitude sees them age by the camera latency too; the vision-lost
+        // hold must begin before attitude declares the setpoint stale.
+        let hold_deadline_ms = f.setpoint_timeout_ms - guid_ms.max(cam_ms) - self.camera.latency_ms;
+        if f.vision_timeout_ms.is_finite() && f.vision_timeout_ms >= hold_deadline_ms {
+            return Err(FieldError::num(
+                "failsafe.vision_timeout_ms",
+                f.vision_timeout_ms,
+                "must be below failsafe.setpoint_timeout_ms minus the guidance/camera period and camera.latency_ms, so guidance's vision-lost hold starts before attitude's landing failsafe (lower it, or raise setpoint_timeout_ms)",
+            ));
+        }
         if !(f.vision_hold_ms.is_finite() && f.vision_hold_ms >= 0.0) {
             return Err(FieldError::num(
                 "failsafe.vision_hold_ms",

@@ -59,7 +59,7 @@ initial_position_m = [1.0, -1.0, -0.5]
 setpoint_timeout_ms = 500.0
 imu_timeout_ms = 50.0
 command_timeout_ms = 50.0
-vision_timeout_ms = 500.0
+vision_timeout_ms = 250.0
 vision_hold_ms = 1000.0
 descent_rate_mps = 0.5
 descent_thrust_ratio = 0.9
@@ -108,7 +108,7 @@ fn sections_parse_and_defaults_are_sane() {
             f.command_timeout_ms,
             f.vision_timeout_ms
         ),
-        (500.0, 50.0, 50.0, 500.0)
+        (500.0, 50.0, 50.0, 250.0)
     );
     assert_eq!(
         (f.vision_hold_ms, f.descent_rate_mps, f.descent_thrust_ratio),
@@ -139,7 +139,7 @@ fn cross_field_checks_name_the_field() {
             "failsafe.command_timeout_ms",
         ),
         (
-            "vision_timeout_ms = 500.0",
+            "vision_timeout_ms = 250.0",
             "vision_timeout_ms = 32.0",
             "failsafe.vision_timeout_ms",
         ),
@@ -212,6 +212,12 @@ fn cross_field_checks_name_the_field() {
             "disarm_on_ground = true",
             "disarm_on_ground = true\nbogus_ms = 1.0",
             "failsafe.bogus_ms",
+        ),
+        (
+            // The vision-lost hold must start before attitude's landing failsafe.
+            "vision_timeout_ms = 250.0",
+            "vision_timeout_ms = 495.0",
+            "failsafe.vision_timeout_ms",
         ),
     ];
     for (from, to, field) in cases {
