@@ -29,7 +29,9 @@ fn pymavlink() -> bool {
         .output()
         .is_ok_and(|o| o.status.success());
     if !ok {
-        eprintln!("SKIPPED: pymavlink is not installed (`pip install pymavlink`; .ci/run installs it)");
+        eprintln!(
+            "SKIPPED: pymavlink is not installed (`pip install pymavlink`; .ci/run installs it)"
+        );
     }
     ok
 }
@@ -207,9 +209,15 @@ fn mocap_poses_arrive_converted_with_capture_times() {
         }
         let yaw = yaw_of(p.quaternion_wxyz);
         let want = wrap(std::f64::consts::FRAC_PI_2 - 0.01 * k_f);
-        assert!(wrap(yaw - want).abs() < 1e-4, "pose {k}: yaw {yaw} != {want}");
+        assert!(
+            wrap(yaw - want).abs() < 1e-4,
+            "pose {k}: yaw {yaw} != {want}"
+        );
         assert_eq!(p.has_attitude, 1);
-        assert!(last_k.is_none_or(|l| k > l), "out of order: {k} after {last_k:?}");
+        assert!(
+            last_k.is_none_or(|l| k > l),
+            "out of order: {k} after {last_k:?}"
+        );
         last_k = Some(k);
         assert_eq!(
             p.receive_ns - p.header.stamp_ns,
@@ -253,7 +261,10 @@ fn flight_on_mavlink_poses_from_a_truth_bridge_converges() {
     assert_ok(&o, "kestrel fly (mavlink source, truth bridge)");
     let stdout = String::from_utf8_lossy(&o.stdout);
     let e = final_error(&out, &stdout);
-    assert!(e < 0.2, "final error {e} m >= 0.2 m\n{stdout}\nbridge: {b_out}");
+    assert!(
+        e < 0.2,
+        "final error {e} m >= 0.2 m\n{stdout}\nbridge: {b_out}"
+    );
     let msgs = messages(&out);
     let poses: Vec<PoseSample> = decoded(&msgs, "/pose");
     assert!(poses.len() > 1000, "{} poses\n{stdout}", poses.len());
@@ -338,14 +349,22 @@ fn telemetry_is_watched_and_commanded_by_a_gcs() {
     assert_eq!(ack(400), 0, "ARM while armed accepted: {r}");
     assert_eq!(ack(183), 3, "DO_SET_SERVO unsupported: {r}");
     let texts = r["statustext"].to_string();
-    assert!(texts.contains("type_mask"), "refused velocity target reported: {r}");
+    assert!(
+        texts.contains("type_mask"),
+        "refused velocity target reported: {r}"
+    );
 
     // The flight log: the target, then the landing setpoint, were applied.
     let msgs = messages(&out);
     let setpoints: Vec<(u64, PositionSetpoint)> = msgs
         .iter()
         .filter(|(t, _, _)| t == "/position_setpoint")
-        .map(|(_, ts, v)| (*ts, kestrel_recorder::decode::<PositionSetpoint>(v).unwrap()))
+        .map(|(_, ts, v)| {
+            (
+                *ts,
+                kestrel_recorder::decode::<PositionSetpoint>(v).unwrap(),
+            )
+        })
         .filter(|(_, s)| s.header.source_stamp_ns != 0) // the applied echoes
         .collect();
     let target = setpoints
@@ -372,13 +391,21 @@ fn telemetry_is_watched_and_commanded_by_a_gcs() {
     let goal = [1.0, -2.0, -1.5];
     let d0 = dist(at(target.0), goal);
     let d1 = dist(at(land.0), goal);
-    assert!(d1 < 0.7 * d0, "moved toward the target: {d0} m -> {d1} m\n{stdout}");
+    assert!(
+        d1 < 0.7 * d0,
+        "moved toward the target: {d0} m -> {d1} m\n{stdout}"
+    );
     // The landing setpoint is straight below the vehicle; it then descends.
     let p_land = at(land.0);
     assert!((land.1.position_m[0] - p_land[0]).abs() < 0.5);
     assert!((land.1.position_m[1] - p_land[1]).abs() < 0.5);
     let p_end = truth.last().unwrap().position_m;
-    assert!(p_end[2] > p_land[2] + 0.5, "descending: z {} -> {}", p_land[2], p_end[2]);
+    assert!(
+        p_end[2] > p_land[2] + 0.5,
+        "descending: z {} -> {}",
+        p_land[2],
+        p_end[2]
+    );
     let rows = processes_json(&out);
     let tel = rows.iter().find(|p| p["name"] == "telemetry").unwrap();
     assert_eq!(tel["exit"], "exit status: 0", "{tel}");
@@ -406,7 +433,10 @@ fn hostile_packets_are_counted_and_the_flight_converges() {
     assert_ok(&o, "kestrel fly (hostile MAVLink)");
     let stdout = String::from_utf8_lossy(&o.stdout);
     let e = final_error(&out, &stdout);
-    assert!(e < 0.2, "final error {e} m >= 0.2 m\n{stdout}\nbridge: {b_out}");
+    assert!(
+        e < 0.2,
+        "final error {e} m >= 0.2 m\n{stdout}\nbridge: {b_out}"
+    );
     let msgs = messages(&out);
     let st: Vec<ProcessStatus> = decoded(&msgs, "/status");
     let vision: Vec<&ProcessStatus> = st
@@ -437,5 +467,73 @@ fn hostile_packets_are_counted_and_the_flight_converges() {
     }
     // Every logged pose is a valid one (no NaN got through).
     let poses: Vec<PoseSample> = decoded(&msgs, "/pose");
-    assert!(poses.iter().all(|p| p.position_m.iter().all(|v| v.is_finite())));
+    assert!(
+        poses
+            .iter()
+            .all(|p| p.position_m.iter().all(|v| v.is_finite()))
+    );
+}
+
+/// (e) `[vision] source = "replay"` (lockstep): a recorded run's poses are
+/// published again, in order, unchanged, at their original relative timing.
+#[test]
+fn replayed_poses_match_the_recording() {
+    let _g = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let sitl = repo().join("config/sitl.toml");
+    let out1 = tmp.path().join("rec");
+    let o = fly(
+        &sitl,
+        &out1,
+        &instance("replay1"),
+        &["--timing", "lockstep", "--duration-s", "3"],
+    );
+    assert_ok(&o, "kestrel fly (recording)");
+    let base = std::fs::read_to_string(&sitl).unwrap();
+    let cfg = tmp.path().join("replay.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "{base}\n[vision]\nsource = \"replay\"\n[vision.replay]\npath = {:?}\n",
+            out1.display().to_string()
+        ),
+    )
+    .unwrap();
+    let out2 = tmp.path().join("replay");
+    let o = fly(
+        &cfg,
+        &out2,
+        &instance("replay2"),
+        &["--timing", "lockstep", "--duration-s", "3"],
+    );
+    assert_ok(&o, "kestrel fly (replay)");
+    let rec: Vec<PoseSample> = decoded(&messages(&out1), "/pose");
+    let rep: Vec<PoseSample> = decoded(&messages(&out2), "/pose");
+    assert!(rec.len() > 50, "{} poses recorded", rec.len());
+    assert!(
+        rep.len() + 1 >= rec.len(),
+        "{} of {} replayed",
+        rep.len(),
+        rec.len()
+    );
+    // First publish at the largest latency L, then the original spacing.
+    let l = rec
+        .iter()
+        .map(|p| p.receive_ns - p.header.stamp_ns)
+        .max()
+        .unwrap();
+    let t0 = rec[0].receive_ns;
+    for (a, b) in rec.iter().zip(&rep) {
+        assert_eq!(a.position_m, b.position_m);
+        assert_eq!(
+            b.receive_ns,
+            a.receive_ns - t0 + l,
+            "original relative timing"
+        );
+        assert_eq!(
+            a.receive_ns - a.header.stamp_ns,
+            b.receive_ns - b.header.stamp_ns,
+            "latency kept"
+        );
+    }
 }

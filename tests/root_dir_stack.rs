@@ -49,7 +49,16 @@ fn configured_root_dir_is_shared_by_the_stack_and_goto() {
 
     // A goto in the default root of the instance finds no guidance.
     let miss = Command::new(kestrel_bin())
-        .args(["goto", "1", "1", "1", "--instance", &inst, "--timeout-s", "1"])
+        .args([
+            "goto",
+            "1",
+            "1",
+            "1",
+            "--instance",
+            &inst,
+            "--timeout-s",
+            "1",
+        ])
         .output()
         .unwrap();
     assert!(
@@ -60,7 +69,16 @@ fn configured_root_dir_is_shared_by_the_stack_and_goto() {
     // With --config (its root_dir, and --instance for the test's unique name
     // via --root-dir) it is applied by guidance.
     let hit = Command::new(kestrel_bin())
-        .args(["goto", "1", "1", "1", "--instance", &inst, "--timeout-s", "20"])
+        .args([
+            "goto",
+            "1",
+            "1",
+            "1",
+            "--instance",
+            &inst,
+            "--timeout-s",
+            "20",
+        ])
         .arg("--root-dir")
         .arg(&root)
         .output()
@@ -68,7 +86,12 @@ fn configured_root_dir_is_shared_by_the_stack_and_goto() {
     assert_ok(&hit, "kestrel goto --root-dir");
     assert!(String::from_utf8_lossy(&hit.stdout).contains("applied"));
     let o = child.wait_with_output().unwrap();
-    assert!(o.status.success(), "{}\n{}", log.lock().unwrap(), String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "{}\n{}",
+        log.lock().unwrap(),
+        String::from_utf8_lossy(&o.stderr)
+    );
     for p in processes_json(&out) {
         assert_eq!(p["exit"], "exit status: 0", "{p}");
     }

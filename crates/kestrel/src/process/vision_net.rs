@@ -13,8 +13,12 @@
 //!   nothing, so guidance's vision timeout (the vision-lost failsafe) trips
 //!   exactly as with a dead camera.
 //! - **`replay`** ([`ReplaySource`], lockstep and real-time): poses of a
-//!   recorded run at their original timing on the camera's time line (offset 0
-//!   = the first truth the vision process sees).
+//!   recorded run at their original relative timing and latency on the
+//!   camera's time line (0 = the first truth the vision process sees): the
+//!   first pose is published at the recording's largest capture-to-publish
+//!   latency L (so every replayed capture time is ≥ 0), pose i at
+//!   L + (publish_i − publish_0). One pose per truth at most (truths come at
+//!   the plant rate, faster than any camera).
 //!
 //! Status of the `mavlink` source (`ProcessStatus` of vision):
 //! `achieved_rate_hz` = accepted poses per second, `rejected_inputs` = all
@@ -219,8 +223,16 @@ impl ReplaySource {
             path = %path.display(),
             "vision: replaying poses"
         );
+        // Start at the recording's largest capture-to-publish latency so no
+        // replayed capture time falls before 0 on the camera's time line.
+        let start_ns = replay
+            .poses
+            .iter()
+            .map(|p| p.capture_minus_publish_ns.min(0).unsigned_abs())
+            .max()
+            .unwrap_or(0);
         Ok(Self {
-            player: ReplayPlayer::new(replay, 0),
+            player: ReplayPlayer::new(replay, start_ns),
         })
     }
 
