@@ -210,21 +210,24 @@ fn a_process_that_dies_is_reported_and_the_stack_is_stopped() {
         .find(|l| l.contains("processes (pid)"))
         .unwrap()
         .to_string();
-    let vision: i32 = pids
-        .split("vision ")
+    // io owns the plant: its death ends a realtime run (guidance and vision
+    // would be restarted by their default `on_failure` policy; tests/faults.rs
+    // covers those).
+    let io: i32 = pids
+        .split("io ")
         .nth(1)
         .and_then(|s| s.split(',').next())
         .unwrap()
         .trim()
         .parse()
         .unwrap();
-    // SAFETY: plain kill(2) of the vision child of our launcher.
-    assert_eq!(unsafe { libc_kill(vision, 9) }, 0);
+    // SAFETY: plain kill(2) of the io child of our launcher.
+    assert_eq!(unsafe { libc_kill(io, 9) }, 0);
     let status = wait_exit(&mut child, 60);
     let mut stderr = String::new();
     std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
     assert_eq!(status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("process vision"), "{stderr}");
+    assert!(stderr.contains("process io"), "{stderr}");
     assert!(stderr.contains("exited early"), "{stderr}");
     assert!(stderr.contains("signal: 9"), "{stderr}");
     assert_nothing_left(&out, &inst);
