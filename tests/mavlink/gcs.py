@@ -9,8 +9,12 @@ arrive, then sends (to the address the vehicle's packets came from)
   5. COMMAND_LONG MAV_CMD_DO_SET_SERVO (unsupported by Kestrel),
 (--listen-s S first counts every message type for S seconds, for rates;
 --land-delay S waits S seconds between 2. and 3.)
-and collects COMMAND_ACKs and STATUSTEXTs. Prints one JSON line with what it
-received; exits non-zero if the telemetry never arrived.
+and collects COMMAND_ACKs and STATUSTEXTs (for --ack-timeout seconds, default
+--timeout). With --key-hex (64 hex digits) every frame it sends is signed with
+that key (MAVLink 2 message signing, link id --link-id) and frames from the
+vehicle that are unsigned or wrongly signed are dropped by pymavlink; the
+output then includes pymavlink's signature counters. Prints one JSON line with
+what it received; exits non-zero if the telemetry never arrived.
 """
 import argparse
 import json
@@ -36,13 +40,19 @@ def main():
                     help="after the first of each message, keep counting messages for S seconds (rates)")
     ap.add_argument("--land-delay", type=float, default=0.0,
                     help="seconds between the position target and the LAND command")
+    ap.add_argument("--ack-timeout", type=float, default=None,
+                    help="seconds to wait for the COMMAND_ACKs/STATUSTEXTs (default --timeout)")
+    ap.add_argument("--key-hex", default=None, help="sign frames with this 32-byte key (hex)")
+    ap.add_argument("--link-id", type=int, default=0, help="MAVLink 2 signing link id")
     args = ap.parse_args()
 
     conn = mavutil.mavlink_connection("udpin:127.0.0.1:%d" % args.port, dialect="common",
                                       source_system=255, source_component=190)
+    if args.key_hex is not None:
+        conn.setup_signing(bytes.fromhex(args.key_hex), sign_outgoing=True, link_id=args.link_id)
     m = mavutil.mavlink
     out = {"heartbeat": None, "attitude": None, "position": None, "sys_status": None,
-           "acks": [], "statustext": []}
+           "acks": [], "statustext": [], "signed": args.key_hex is not None}
     deadline = time.monotonic() + args.timeout
     while time.monotonic() < deadline and None in (out["heartbeat"], out["attitude"], out["position"], out["sys_status"]):
         msg = conn.recv_match(blocking=True, timeout=0.5)
@@ -91,22 +101,29 @@ def main():
             if msg is None:
                 continue
             if msg.get_type() == "COMMAND_ACK":
-                out["acks"].append({"command": msg.command, "result": msg.result})
+                out["acks"].append({"command": msg.command, "result": msg.result,
+                                    "signed": bool(getattr(msg, "_signed", False))})
             else:
                 out["statustext"].append({"severity": msg.severity, "text": msg.text})
     conn.mav.command_long_send(ts, tc, m.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0, 0)
     conn.mav.command_long_send(ts, tc, m.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     conn.mav.command_long_send(ts, tc, m.MAV_CMD_DO_SET_SERVO, 0, 1, 1500, 0, 0, 0, 0, 0)
 
-    deadline = time.monotonic() + args.timeout
+    ack_timeout = args.timeout if args.ack_timeout is None else args.ack_timeout
+    deadline = time.monotonic() + ack_timeout
     while time.monotonic() < deadline and (len(out["acks"]) < 3 or len(out["statustext"]) < 3):
         msg = conn.recv_match(type=["COMMAND_ACK", "STATUSTEXT"], blocking=True, timeout=0.5)
         if msg is None:
             continue
         if msg.get_type() == "COMMAND_ACK":
-            out["acks"].append({"command": msg.command, "result": msg.result})
+            out["acks"].append({"command": msg.command, "result": msg.result,
+                                "signed": bool(getattr(msg, "_signed", False))})
         else:
             out["statustext"].append({"severity": msg.severity, "text": msg.text})
+    if args.key_hex is not None:
+        sg = conn.mav.signing
+        out["signing"] = {"goodsig": sg.goodsig_count, "badsig": sg.badsig_count,
+                          "unsigned": sg.unsigned_count, "reject": sg.reject_count}
     print(json.dumps(out))
 
 

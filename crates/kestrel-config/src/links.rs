@@ -165,10 +165,16 @@ pub struct TelemetrySection {
     /// GCS system ids whose commands are accepted; empty = any. Default: any.
     #[serde(default)]
     pub allowed_gcs_system_ids: Vec<u8>,
-    /// MAVLink 2 signing key file for commands (see `vision.mavlink.signing_key_file`).
-    /// Not supported yet by the telemetry link: setting it is refused (so an
-    /// operator never believes commands are authenticated when they are not).
-    /// Default: no signing.
+    /// GCS component ids whose commands are accepted; empty = any. Default: any.
+    #[serde(default)]
+    pub allowed_gcs_component_ids: Vec<u8>,
+    /// MAVLink 2 signing key file of the command link (32 raw bytes or 64 hex
+    /// digits, mode 0600 or 0400, owned by the user running Kestrel or root;
+    /// relative paths are relative to the working directory, as for
+    /// `vision.mavlink.signing_key_file`). When set, only validly signed
+    /// MAVLink 2 commands are accepted and all telemetry is signed. The file
+    /// is read (and its permissions checked) by the telemetry process at
+    /// start, not here. Default: no signing.
     #[serde(default)]
     pub signing_key_file: Option<PathBuf>,
 }
@@ -202,6 +208,7 @@ impl Default for TelemetrySection {
             position_hz: 10.0,
             sys_status_hz: 1.0,
             allowed_gcs_system_ids: Vec::new(),
+            allowed_gcs_component_ids: Vec::new(),
             signing_key_file: None,
         }
     }
@@ -357,11 +364,17 @@ impl StackConfig {
             "telemetry.allowed_gcs_system_ids",
             &t.allowed_gcs_system_ids,
         )?;
-        if let Some(k) = &t.signing_key_file {
+        ids(
+            "telemetry.allowed_gcs_component_ids",
+            &t.allowed_gcs_component_ids,
+        )?;
+        if let Some(k) = &t.signing_key_file
+            && (k.as_os_str().is_empty() || k.as_os_str().as_encoded_bytes().ends_with(b"/"))
+        {
             return Err(FieldError::text(
                 "telemetry.signing_key_file",
-                k.display(),
-                "command signing is not supported by the telemetry link yet: omit it, and restrict commands with telemetry.allowed_gcs_system_ids and a loopback/private bind address",
+                format!("{:?}", k.display().to_string()),
+                "must name a key file (absolute, or relative to the working directory); omit it for no command signing",
             ));
         }
         if t.enabled && v.source == VisionSource::Mavlink {
@@ -419,6 +432,26 @@ mod tests {
     }
 
     #[test]
+    fn telemetry_signing_key_file_and_component_ids_are_accepted() {
+        // The file need not exist at load: the telemetry process reads it
+        // (and checks its permissions) at start, naming it in the error.
+        for path in ["/nonexistent/kestrel/gcs.key", "keys/gcs.key"] {
+            let c = with(&format!(
+                "[telemetry]\nsigning_key_file = \"{path}\"\nallowed_gcs_component_ids = [190]\n"
+            ))
+            .unwrap();
+            assert_eq!(
+                c.telemetry.signing_key_file.as_deref(),
+                Some(std::path::Path::new(path))
+            );
+            assert_eq!(c.telemetry.allowed_gcs_component_ids, vec![190]);
+        }
+        let c = with("").unwrap();
+        assert!(c.telemetry.signing_key_file.is_none());
+        assert!(c.telemetry.allowed_gcs_component_ids.is_empty());
+    }
+
+    #[test]
     fn bad_values_name_their_field() {
         for (extra, field) in [
             (
@@ -441,6 +474,18 @@ mod tests {
             ("[telemetry]\ntarget = \"x\"\n", "telemetry.target"),
             ("[telemetry]\nattitude_hz = 0\n", "telemetry.attitude_hz"),
             ("[telemetry]\nsystem_id = 0\n", "telemetry.system_id"),
+            (
+                "[telemetry]\nallowed_gcs_component_ids = [0]\n",
+                "telemetry.allowed_gcs_component_ids",
+            ),
+            (
+                "[telemetry]\nsigning_key_file = \"\"\n",
+                "telemetry.signing_key_file",
+            ),
+            (
+                "[telemetry]\nsigning_key_file = \"/etc/kestrel/\"\n",
+                "telemetry.signing_key_file",
+            ),
             (
                 "[telemetry]\nbind = \"127.0.0.1:14550\"\n",
                 "telemetry.bind",

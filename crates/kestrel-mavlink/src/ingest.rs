@@ -6,7 +6,8 @@
 //! 2. message id in use, else [`Reject::UnsupportedMessage`];
 //! 3. CRC with the dialect's CRC_EXTRA ([`Reject::BadCrc`]) and payload decode;
 //! 4. signature, when a [`SigningKey`] is configured (feature `signing`):
-//!    unsigned, MAVLink 1 or failing frames are [`Reject::BadSignature`];
+//!    unsigned, MAVLink 1 or failing frames are [`Reject::BadSignature`]
+//!    (and the TIMESYNC frames this receiver sends are signed with the key);
 //! 5. sender system/component id allow-list ([`Reject::UnknownSystem`]);
 //! 6. TIMESYNC is answered / used here and goes no further;
 //! 7. values: finite, |position| bounded, quaternion within tolerance of unit
@@ -45,15 +46,15 @@ use std::net::{SocketAddr, UdpSocket};
 use std::path::Path;
 
 use kestrel_bus::msg::{Header, PoseSample, pose_validity};
-use mavlink::MavlinkVersion;
 use mavlink::dialects::common::{MavFrame, MavMessage, TIMESYNC_DATA};
 
 use crate::frames::{
     BodyFrame, Frame, WorldFrame, position_to_kestrel, quat_from_euler_zyx, quat_normalize,
     quaternion_to_kestrel,
 };
+use crate::signing::{FrameSigner, encode_v2};
 use crate::stats::RateStats;
-use crate::wire::{ParsedFrame, Reject, encode_frame, frame_len, parse_frame};
+use crate::wire::{ParsedFrame, Reject, frame_len, parse_frame};
 
 /// MAVLink message ids this receiver uses.
 const ID_ATT_POS_MOCAP: u32 = 138;
@@ -684,18 +685,7 @@ pub struct PoseIngest {
     last_reject: Option<Reject>,
     tx_seq: u8,
     rx: Box<[u8]>,
-    #[cfg(feature = "signing")]
-    signing: Option<SigningVerifier>,
-}
-
-#[cfg(feature = "signing")]
-struct SigningVerifier(mavlink::SigningData);
-
-#[cfg(feature = "signing")]
-impl std::fmt::Debug for SigningVerifier {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("SigningVerifier")
-    }
+    signing: Option<FrameSigner>,
 }
 
 impl PoseIngest {
@@ -709,12 +699,7 @@ impl PoseIngest {
         let socket = UdpSocket::bind(config.bind).map_err(sock_err)?;
         socket.set_nonblocking(true).map_err(sock_err)?;
         let local_addr = socket.local_addr().map_err(sock_err)?;
-        #[cfg(feature = "signing")]
-        let signing = config.signing_key.as_ref().map(|k| {
-            SigningVerifier(mavlink::SigningData::from_config(
-                mavlink::SigningConfig::new(k.0, 0, false, false),
-            ))
-        });
+        let signing = config.signing_key.as_ref().and_then(FrameSigner::new);
         Ok(Self {
             socket,
             local_addr,
@@ -729,7 +714,6 @@ impl PoseIngest {
             last_reject: None,
             tx_seq: 0,
             rx: vec![0u8; RX_BUF].into_boxed_slice(),
-            #[cfg(feature = "signing")]
             signing,
             config,
         })
@@ -869,29 +853,11 @@ impl PoseIngest {
         Ok(Some(pose))
     }
 
-    #[cfg(feature = "signing")]
     fn verify_signature(&self, frame: &ParsedFrame, bytes: &[u8]) -> Result<(), Reject> {
-        let Some(v) = &self.signing else {
-            return Ok(());
-        };
-        if frame.version != MavlinkVersion::V2 || !frame.signed {
-            return Err(Reject::BadSignature);
+        match &self.signing {
+            None => Ok(()),
+            Some(v) => v.verify(frame, bytes).map_err(|_| Reject::BadSignature),
         }
-        let mut buf = [0u8; mavlink::consts::MAX_FRAME_SIZE];
-        let n = bytes.len().min(buf.len());
-        buf[..n].copy_from_slice(&bytes[..n]);
-        let raw = mavlink::MAVLinkV2MessageRaw::from_bytes_unparsed(buf);
-        if v.0.verify_signature(&raw) {
-            Ok(())
-        } else {
-            Err(Reject::BadSignature)
-        }
-    }
-
-    #[cfg(not(feature = "signing"))]
-    fn verify_signature(&self, _frame: &ParsedFrame, _bytes: &[u8]) -> Result<(), Reject> {
-        // Without feature `signing` no key can be configured (validate()).
-        Ok(())
     }
 
     fn maybe_request_timesync(&mut self, now_ns: u64) {
@@ -916,7 +882,7 @@ impl PoseIngest {
             sequence: self.tx_seq,
         };
         self.tx_seq = self.tx_seq.wrapping_add(1);
-        let bytes = encode_frame(&mut buf, MavlinkVersion::V2, header, msg);
+        let bytes = encode_v2(self.signing.as_ref(), &mut buf, header, msg);
         match self.socket.send_to(bytes, to) {
             Ok(_) => {}
             Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {}

@@ -30,6 +30,7 @@
 pub mod frames;
 pub mod ingest;
 pub mod replay;
+pub mod signing;
 pub mod stats;
 pub mod telemetry;
 pub mod wire;
@@ -40,10 +41,11 @@ pub use ingest::{
     TimesyncEstimator, decode_datagram,
 };
 pub use replay::{PoseReplay, ReplayError, ReplayPlayer, ReplayPose};
+pub use signing::SignatureFault;
 pub use stats::RateStats;
 pub use telemetry::{
-    CommandDecision, CommandReject, OperatorCommand, Severity, Telemetry, TelemetryConfig,
-    TelemetryCounters, TelemetryError, TelemetryInput, TelemetryRates,
+    CommandDecision, CommandFrameRejects, CommandReject, OperatorCommand, Severity, Telemetry,
+    TelemetryConfig, TelemetryCounters, TelemetryError, TelemetryInput, TelemetryRates,
 };
 pub use wire::{ParsedFrame, Reject};
 

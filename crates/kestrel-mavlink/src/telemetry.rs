@@ -10,8 +10,9 @@
 //! count as `errors_comm`) and queued STATUSTEXT events (failsafes).
 //! `time_boot_ms` counts from the first [`Telemetry::update`].
 //!
-//! In (from any address, only from `allowed_gcs_system_ids` when non-empty,
-//! only frames addressed to our system id or broadcast 0):
+//! In (from any address, only from `allowed_gcs_system_ids` /
+//! `allowed_gcs_component_ids` when non-empty, only frames addressed to our
+//! system id or broadcast 0):
 //! - SET_POSITION_TARGET_LOCAL_NED in `MAV_FRAME_LOCAL_NED` whose `type_mask`
 //!   uses position (x, y, z all used) and optionally yaw, with velocity,
 //!   acceleration and yaw rate ignored and FORCE_SET clear → an
@@ -25,20 +26,33 @@
 //!   command (or a bad param1) is answered `UNSUPPORTED`/`DENIED` without
 //!   calling it.
 //!
+//! Signing (feature `signing`, on by default): with
+//! [`TelemetryConfig::signing_key`] set, every frame of a message id this link
+//! uses (HEARTBEAT, SET_POSITION_TARGET_LOCAL_NED, COMMAND_LONG) must be a
+//! MAVLink 2 frame whose signature verifies with the key and whose signature
+//! timestamp is newer than the last one accepted from its stream (replay
+//! protection); MAVLink 1, unsigned and wrongly signed frames are dropped
+//! before any other check (no ACK, no STATUSTEXT) and counted per reason in
+//! [`Telemetry::frame_rejects`]. Everything this link sends (telemetry,
+//! STATUSTEXT, COMMAND_ACK) is then signed with the same key. The check is the
+//! one [`crate::PoseIngest`] uses ([`crate::signing`]). Other message ids are
+//! ignored unverified (they cause nothing).
+//!
 //! Never blocks; each [`Telemetry::poll_commands`] reads at most
 //! `max_datagrams_per_poll` datagrams; sending never allocates.
 
 use std::net::{SocketAddr, UdpSocket};
 
 use kestrel_bus::msg::mode;
-use mavlink::MavlinkVersion;
 use mavlink::dialects::common::{
     ATTITUDE_QUATERNION_DATA, COMMAND_ACK_DATA, HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA,
     MavAutopilot, MavCmd, MavFrame, MavMessage, MavModeFlag, MavResult, MavSeverity, MavState,
     MavSysStatusSensor, MavType, PositionTargetTypemask, STATUSTEXT_DATA, SYS_STATUS_DATA,
 };
 
-use crate::wire::{Reject, encode_frame, frame_len, parse_frame};
+use crate::ingest::SigningKey;
+use crate::signing::{FrameSigner, SignatureFault, encode_v2};
+use crate::wire::{Reject, frame_len, parse_frame};
 
 const ID_SET_POSITION_TARGET_LOCAL_NED: u32 = 84;
 const ID_COMMAND_LONG: u32 = 76;
@@ -90,12 +104,18 @@ pub struct TelemetryConfig {
     pub rates: TelemetryRates,
     /// GCS system ids whose commands are accepted; empty = any.
     pub allowed_gcs_system_ids: Vec<u8>,
+    /// GCS component ids whose commands are accepted; empty = any.
+    pub allowed_gcs_component_ids: Vec<u8>,
+    /// When set, only validly signed MAVLink 2 command frames are accepted
+    /// and everything sent is signed (feature `signing`; see module docs).
+    pub signing_key: Option<SigningKey>,
     /// At most this many datagrams read per [`Telemetry::poll_commands`], in [1, 4096].
     pub max_datagrams_per_poll: usize,
 }
 
 impl TelemetryConfig {
-    /// Defaults: system 1, component 1, [`TelemetryRates::default`], any GCS, 64 datagrams.
+    /// Defaults: system 1, component 1, [`TelemetryRates::default`], any GCS,
+    /// no signing, 64 datagrams.
     pub fn new(target: SocketAddr, bind: SocketAddr) -> Self {
         Self {
             target,
@@ -104,6 +124,8 @@ impl TelemetryConfig {
             component_id: 1,
             rates: TelemetryRates::default(),
             allowed_gcs_system_ids: Vec::new(),
+            allowed_gcs_component_ids: Vec::new(),
+            signing_key: None,
             max_datagrams_per_poll: 64,
         }
     }
@@ -139,6 +161,9 @@ impl TelemetryConfig {
                 allowed: "[1, 4096]".into(),
             });
         }
+        if self.signing_key.is_some() && !cfg!(feature = "signing") {
+            return Err(TelemetryError::SigningUnavailable);
+        }
         Ok(())
     }
 }
@@ -164,6 +189,9 @@ pub enum TelemetryError {
         /// OS error.
         source: std::io::Error,
     },
+    /// A signing key was given but the crate was built without feature `signing`.
+    #[error("signing_key set but kestrel-mavlink was built without feature `signing`")]
+    SigningUnavailable,
 }
 
 /// Vehicle state to report, in Kestrel's frames (inertial = NED, e3 down).
@@ -291,12 +319,51 @@ pub struct TelemetryCounters {
     pub accepted: u64,
     /// Commands refused (by checks here or by the callback).
     pub rejected: u64,
-    /// Frames dropped as bad (truncated, CRC, parse, unknown sender).
+    /// Frames dropped as bad (truncated, CRC, parse, unknown sender, and with
+    /// signing on MAVLink 1 / unsigned / bad signature); per reason in
+    /// [`Telemetry::frame_rejects`].
     pub bad_frames: u64,
     /// Well-formed frames ignored: other messages, or addressed to another system.
     pub ignored: u64,
     /// COMMAND_ACK sent.
     pub acks_sent: u64,
+}
+
+/// Incoming frames dropped before their message was looked at, per reason
+/// (monotonic since creation; their sum is [`TelemetryCounters::bad_frames`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct CommandFrameRejects {
+    /// [`Reject::Truncated`].
+    pub truncated: u64,
+    /// [`Reject::BadCrc`].
+    pub bad_crc: u64,
+    /// [`Reject::ParseError`].
+    pub parse_error: u64,
+    /// Sender system/component id not in the allow-lists ([`Reject::UnknownSystem`]).
+    pub unknown_sender: u64,
+    /// Signing on: a MAVLink 1 frame.
+    pub mavlink1: u64,
+    /// Signing on: an unsigned MAVLink 2 frame.
+    pub unsigned: u64,
+    /// Signing on: a signature that does not verify with the key, or a
+    /// replayed / too old signature timestamp.
+    pub bad_signature: u64,
+}
+
+impl CommandFrameRejects {
+    /// Frames refused by the signing check (MAVLink 1 + unsigned + bad signature).
+    pub fn signing_total(&self) -> u64 {
+        self.mavlink1 + self.unsigned + self.bad_signature
+    }
+
+    /// Every counted frame.
+    pub fn total(&self) -> u64 {
+        self.truncated
+            + self.bad_crc
+            + self.parse_error
+            + self.unknown_sender
+            + self.signing_total()
+    }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -347,6 +414,8 @@ pub struct Telemetry {
     event_len: usize,
     counters: TelemetryCounters,
     last_reject: Option<CommandReject>,
+    frame_rejects: CommandFrameRejects,
+    signing: Option<FrameSigner>,
     rx: Box<[u8]>,
 }
 
@@ -361,6 +430,7 @@ impl Telemetry {
         let socket = UdpSocket::bind(config.bind).map_err(sock_err)?;
         socket.set_nonblocking(true).map_err(sock_err)?;
         let local_addr = socket.local_addr().map_err(sock_err)?;
+        let signing = config.signing_key.as_ref().and_then(FrameSigner::new);
         Ok(Self {
             socket,
             local_addr,
@@ -376,6 +446,8 @@ impl Telemetry {
             event_len: 0,
             counters: TelemetryCounters::default(),
             last_reject: None,
+            frame_rejects: CommandFrameRejects::default(),
+            signing,
             rx: vec![0u8; 65_536].into_boxed_slice(),
         })
     }
@@ -388,6 +460,16 @@ impl Telemetry {
     /// Counters so far.
     pub fn counters(&self) -> &TelemetryCounters {
         &self.counters
+    }
+
+    /// Per-reason counts of dropped incoming frames (signing, framing, sender).
+    pub fn frame_rejects(&self) -> &CommandFrameRejects {
+        &self.frame_rejects
+    }
+
+    /// Whether command signing is on (a key is configured).
+    pub fn signing_enabled(&self) -> bool {
+        self.signing.is_some()
     }
 
     /// The most recent refused command, if any.
@@ -545,24 +627,39 @@ impl Telemetry {
             )
         });
         let frame = match parsed {
-            Ok((f, _)) => f,
+            Ok((f, flen)) => {
+                if let Some(signer) = &self.signing
+                    && let Err(fault) = signer.verify(&f, &self.rx[off..off + flen])
+                {
+                    let c = &mut self.frame_rejects;
+                    *match fault {
+                        SignatureFault::Mavlink1 => &mut c.mavlink1,
+                        SignatureFault::Unsigned => &mut c.unsigned,
+                        SignatureFault::Invalid => &mut c.bad_signature,
+                    } += 1;
+                    self.counters.bad_frames += 1;
+                    self.last_reject = Some(CommandReject::Frame(Reject::BadSignature));
+                    return;
+                }
+                f
+            }
             Err(Reject::UnsupportedMessage { .. }) => {
                 self.counters.ignored += 1;
                 return;
             }
             Err(r) => {
-                self.counters.bad_frames += 1;
-                self.last_reject = Some(CommandReject::Frame(r));
+                self.reject_frame(r);
                 return;
             }
         };
-        let allowed = &self.config.allowed_gcs_system_ids;
-        if !allowed.is_empty() && !allowed.contains(&frame.system_id) {
-            self.counters.bad_frames += 1;
-            self.last_reject = Some(CommandReject::Frame(Reject::UnknownSystem {
+        let listed = |list: &[u8], id: u8| list.is_empty() || list.contains(&id);
+        if !listed(&self.config.allowed_gcs_system_ids, frame.system_id)
+            || !listed(&self.config.allowed_gcs_component_ids, frame.component_id)
+        {
+            self.reject_frame(Reject::UnknownSystem {
                 system_id: frame.system_id,
                 component_id: frame.component_id,
-            }));
+            });
             return;
         }
         let ours = |sys: u8, comp: u8| {
@@ -650,6 +747,20 @@ impl Telemetry {
         }
     }
 
+    /// Count a frame dropped before its message was looked at.
+    fn reject_frame(&mut self, r: Reject) {
+        let c = &mut self.frame_rejects;
+        match r {
+            Reject::Truncated { .. } => c.truncated += 1,
+            Reject::BadCrc { .. } => c.bad_crc += 1,
+            Reject::UnknownSystem { .. } => c.unknown_sender += 1,
+            Reject::BadSignature => c.bad_signature += 1,
+            _ => c.parse_error += 1,
+        }
+        self.counters.bad_frames += 1;
+        self.last_reject = Some(CommandReject::Frame(r));
+    }
+
     fn refuse(&mut self, r: CommandReject) {
         self.counters.rejected += 1;
         let text = format!("kestrel: {r}");
@@ -669,7 +780,7 @@ impl Telemetry {
             sequence: self.seq,
         };
         self.seq = self.seq.wrapping_add(1);
-        let bytes = encode_frame(&mut buf, MavlinkVersion::V2, header, msg);
+        let bytes = encode_v2(self.signing.as_ref(), &mut buf, header, msg);
         match self.socket.send_to(bytes, to) {
             Ok(_) => true,
             Err(_) => {

@@ -573,3 +573,95 @@ fn telemetry_rates_events_and_command_filtering() {
         .collect();
     assert_eq!(acks, vec![MavResult::MAV_RESULT_ACCEPTED]);
 }
+
+/// Run `gcs.py` against a [`Telemetry`] with `key` (heartbeat 10 Hz) until it
+/// exits; returns the link, the accepted commands and the script's JSON.
+#[cfg(feature = "signing")]
+fn run_gcs(
+    key: Option<kestrel_mavlink::SigningKey>,
+    args: &[&str],
+) -> (Telemetry, Vec<OperatorCommand>, serde_json::Value) {
+    let gcs_port = UdpSocket::bind(loopback())
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let target: SocketAddr = format!("127.0.0.1:{gcs_port}").parse().unwrap();
+    let mut cfg = TelemetryConfig::new(target, loopback());
+    cfg.rates.heartbeat_hz = 10.0;
+    cfg.allowed_gcs_system_ids = vec![255];
+    cfg.allowed_gcs_component_ids = vec![190];
+    cfg.signing_key = key;
+    let mut tel = Telemetry::new(cfg).unwrap();
+    let mut child = Command::new("python3")
+        .arg(script("gcs.py"))
+        .args(["--port", &gcs_port.to_string()])
+        .args(args)
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    let input = telemetry_input();
+    let mut accepted = Vec::new();
+    loop {
+        let now = now_ns(t0);
+        tel.update(now, &input);
+        accepted.extend(tel.poll_commands(now, policy));
+        if child.try_wait().unwrap().is_some() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    let out = child.wait_with_output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "gcs.py failed: {text}");
+    (tel, accepted, serde_json::from_str(text.trim()).unwrap())
+}
+
+/// MAVLink 2 signing of the command link against a pymavlink GCS: with a key
+/// configured (loaded from a 0600 key file), a GCS without the key still sees
+/// the (signed) telemetry but its commands are ignored (no ACK) and counted as
+/// unsigned; a GCS with the key gets its LAND ACKed, with a signed ACK that
+/// pymavlink verifies.
+#[cfg(feature = "signing")]
+#[test]
+fn pymavlink_gcs_without_key_ignored_with_key_land_acked() {
+    use std::os::unix::fs::PermissionsExt;
+    if !have_pymavlink() {
+        return;
+    }
+    let key_hex = "3a".repeat(16) + &"d4".repeat(16);
+    let dir = tempfile::tempdir().unwrap();
+    let key_file = dir.path().join("gcs.key");
+    std::fs::write(&key_file, format!("{key_hex}\n")).unwrap();
+    std::fs::set_permissions(&key_file, std::fs::Permissions::from_mode(0o600)).unwrap();
+    let key = kestrel_mavlink::SigningKey::from_file(&key_file).unwrap();
+
+    // Without the key: 2 setpoints + 3 COMMAND_LONGs, all unsigned.
+    let (tel, accepted, v) = run_gcs(Some(key.clone()), &["--ack-timeout", "1.5"]);
+    assert_eq!(v["signed"], false);
+    assert!(
+        v["heartbeat"].is_object(),
+        "telemetry did not reach the GCS"
+    );
+    assert!(accepted.is_empty(), "{accepted:?}");
+    assert_eq!(v["acks"].as_array().unwrap().len(), 0, "{v}");
+    assert_eq!(tel.counters().acks_sent, 0);
+    assert_eq!(tel.counters().commands, 0);
+    assert_eq!(tel.frame_rejects().unsigned, 5);
+    assert_eq!(tel.frame_rejects().signing_total(), 5);
+
+    // With the key: the LAND is ACKed (ACCEPTED) and the ACK is signed.
+    let (tel, accepted, v) = run_gcs(Some(key), &["--key-hex", key_hex.as_str()]);
+    assert_eq!(v["signed"], true);
+    let acks = v["acks"].as_array().unwrap();
+    assert_eq!(acks.len(), 3, "{v}");
+    assert_eq!(acks[0]["command"], MavCmd::MAV_CMD_NAV_LAND as u64);
+    assert_eq!(acks[0]["result"], MavResult::MAV_RESULT_ACCEPTED as u64);
+    assert!(acks.iter().all(|a| a["signed"] == true), "{v}");
+    assert!(v["signing"]["goodsig"].as_u64().unwrap() > 0, "{v}");
+    assert_eq!(v["signing"]["badsig"], 0, "{v}");
+    assert!(accepted.contains(&OperatorCommand::Land), "{accepted:?}");
+    assert_eq!(tel.frame_rejects().signing_total(), 0);
+    assert_eq!(tel.counters().acks_sent, 3);
+}

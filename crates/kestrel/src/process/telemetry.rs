@@ -19,6 +19,12 @@
 //! wins); SYS_STATUS vision health = a pose seen within [`VISION_OK_NS`] and
 //! vision not in FAILSAFE.
 //!
+//! With `telemetry.signing_key_file` the key is read at start (a missing,
+//! malformed or too-open file ends the process at start, the error naming the
+//! file) and only validly signed MAVLink 2 commands are used; unsigned /
+//! wrongly signed / MAVLink 1 frames get no answer and count in
+//! `ProcessStatus::rejected`; everything sent is signed.
+//!
 //! Commands (each COMMAND_LONG answered by COMMAND_ACK):
 //! - SET_POSITION_TARGET_LOCAL_NED (position + optional yaw,
 //!   MAV_FRAME_LOCAL_NED): the `kestrel goto` checks (finite, |coordinate| ≤
@@ -45,8 +51,8 @@ use kestrel_bus::msg::{
 use kestrel_bus::now_ns;
 use kestrel_config::StackConfig;
 use kestrel_mavlink::{
-    CommandDecision, OperatorCommand, Severity, Telemetry, TelemetryConfig, TelemetryInput,
-    TelemetryRates,
+    CommandDecision, OperatorCommand, Severity, SigningKey, Telemetry, TelemetryConfig,
+    TelemetryInput, TelemetryRates,
 };
 use kestrel_nodes::validate::SetpointGate;
 
@@ -57,10 +63,12 @@ pub const LOOP_RATE_HZ: f64 = 1e9 / LOOP_PERIOD_NS as f64;
 /// Vision is "healthy" in SYS_STATUS while a pose arrived within this, ns.
 pub const VISION_OK_NS: u64 = 500_000_000;
 
-/// The [`TelemetryConfig`] of `[telemetry]`.
+/// The [`TelemetryConfig`] of `[telemetry]`, with the command-signing key
+/// read from `telemetry.signing_key_file` when set.
 ///
 /// # Errors
-/// An unparsable address (normally caught by the configuration validation).
+/// An unparsable address (normally caught by the configuration validation),
+/// or an unreadable, malformed or too-open key file (the error names the file).
 pub fn telemetry_config(cfg: &StackConfig) -> anyhow::Result<TelemetryConfig> {
     let t = &cfg.telemetry;
     let target = kestrel_config::links::socket_addr("telemetry.target", &t.target)?;
@@ -75,6 +83,13 @@ pub fn telemetry_config(cfg: &StackConfig) -> anyhow::Result<TelemetryConfig> {
         sys_status_hz: t.sys_status_hz,
     };
     c.allowed_gcs_system_ids = t.allowed_gcs_system_ids.clone();
+    c.allowed_gcs_component_ids = t.allowed_gcs_component_ids.clone();
+    if let Some(path) = &t.signing_key_file {
+        c.signing_key = Some(
+            SigningKey::from_file(path)
+                .with_context(|| format!("telemetry.signing_key_file {}", path.display()))?,
+        );
+    }
     Ok(c)
 }
 
@@ -203,6 +218,7 @@ pub fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     tracing::info!(
         bind = %link.local_addr(),
         target = %ctx.cfg.telemetry.target,
+        signed = link.signing_enabled(),
         "telemetry: MAVLink link up"
     );
     let policy = CommandPolicy::from_config(&ctx.cfg);
@@ -316,7 +332,9 @@ pub fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
         }
         link.update(now, &input);
         let c = link.counters();
-        ctx.status.rejected = ctx.status.rejected.max(c.rejected);
+        // Refused commands plus frames dropped by the signing check.
+        let refused = c.rejected + link.frame_rejects().signing_total();
+        ctx.status.rejected = ctx.status.rejected.max(refused);
         ctx.status.loops += 1;
         ctx.status.poll(now);
         next += LOOP_PERIOD_NS;
@@ -410,6 +428,33 @@ mod tests {
             p.decide(&disarm, None, 0.0, true, 0).0,
             CommandDecision::Deny(_)
         ));
+    }
+
+    #[test]
+    fn signing_key_file_is_loaded_at_start_and_errors_name_it() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let key = dir.path().join("gcs.key");
+        std::fs::write(&key, "ab".repeat(32)).unwrap();
+        let with_key = |path: &std::path::Path| {
+            cfg(&format!(
+                "[telemetry]\nsigning_key_file = \"{}\"\nallowed_gcs_component_ids = [190]\n",
+                path.display()
+            ))
+        };
+        std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o644)).unwrap();
+        let e = format!("{:#}", telemetry_config(&with_key(&key)).unwrap_err());
+        assert!(e.contains("telemetry.signing_key_file"), "{e}");
+        assert!(e.contains(&key.display().to_string()), "{e}");
+        assert!(e.contains("0644"), "{e}");
+        let missing = dir.path().join("missing.key");
+        let e = format!("{:#}", telemetry_config(&with_key(&missing)).unwrap_err());
+        assert!(e.contains(&missing.display().to_string()), "{e}");
+        std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o600)).unwrap();
+        let c = telemetry_config(&with_key(&key)).unwrap();
+        assert_eq!(c.signing_key, Some(SigningKey([0xab; 32])));
+        assert_eq!(c.allowed_gcs_component_ids, vec![190]);
+        assert!(telemetry_config(&cfg("")).unwrap().signing_key.is_none());
     }
 
     impl Action {
