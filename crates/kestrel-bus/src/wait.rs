@@ -16,15 +16,26 @@
 //! SIGTERM (blocking sleeps are cut into slices of at most
 //! [`SIGNAL_SLICE_NS`], so even a signal that lands just before the process
 //! blocks is seen within that time).
+//!
+//! Event-mode timing: iceoryx2 0.10's own timed waits cannot honour a
+//! sub-millisecond deadline. `Listener::timed_wait` sets `SO_RCVTIMEO` from a
+//! `timeval` truncated to whole µs, which the kernel rounds *up* to whole
+//! jiffies (10 ms at HZ=100) — and a timeout under 1 µs becomes `{0,0}`, which
+//! means "no timeout": it blocks until the next notification. The WaitSet
+//! (`epoll_wait`) rounds the timeout up to whole ms. So the [`Waiter`] never
+//! uses them: it `ppoll`s the listeners' file descriptors with the exact
+//! remaining time (ns `timespec`, hrtimer), ends the block
+//! [`EVENT_SPIN_TAIL_NS`] before the deadline and spins on the queues for
+//! that last part, then drains the notifications with a non-blocking
+//! `try_wait`.
 
 use crate::subscriber::{Probe, Subscriber};
 use crate::time::{latch_termination, now_ns, sleep_until_abs, termination_requested};
 use crate::topic::Topic;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
+use iceoryx2_bb_posix::signal::SignalHandler;
 use std::rc::Rc;
-use std::time::Duration;
 
 /// How a [`Waiter`] waits. Serde: `"event"`, `"poll"`,
 /// `{ "sleep_spin": { "spin_us": 200 } }` (snake_case).
@@ -88,6 +99,12 @@ pub enum WaitError {
 pub const SIGNAL_SLICE_NS: u64 = 50_000_000;
 /// Spin iterations between two termination checks.
 const SPINS_PER_SIGNAL_CHECK: u32 = 4096;
+/// Event mode: the kernel block ends this long before the deadline, ns, and
+/// the rest is spent spinning on the queues. Covers the default 50 µs timer
+/// slack of `ppoll` plus the wake-up latency (measured: 80 µs still overshot
+/// by ≈7 µs at p50, 120 µs gives sub-µs). Costs at most this much CPU per
+/// wait that ends in [`WaitOutcome::Timeout`]; none when data wakes it.
+pub const EVENT_SPIN_TAIL_NS: u64 = 120_000;
 
 #[derive(Debug)]
 struct Entry {
@@ -105,16 +122,18 @@ struct Entry {
 #[derive(Debug)]
 pub struct Waiter {
     strategy: WaitStrategy,
-    waitset: Option<WaitSet<ipc::Service>>,
     entries: Vec<Entry>,
+    /// One `pollfd` per entry (event mode), same order as `entries`; kept
+    /// here so a wait allocates nothing.
+    pollfds: Vec<libc::pollfd>,
 }
 
 impl Waiter {
     pub(crate) fn new(strategy: WaitStrategy) -> Result<Self, WaitError> {
         Ok(Self {
             strategy,
-            waitset: None,
             entries: Vec::new(),
+            pollfds: Vec::new(),
         })
     }
 
@@ -150,17 +169,16 @@ impl Waiter {
         } else {
             None
         };
-        if self.strategy == WaitStrategy::Event
-            && self.waitset.is_none()
-            && !self.entries.is_empty()
-        {
-            self.waitset = Some(
-                WaitSetBuilder::new()
-                    .create::<ipc::Service>()
-                    .map_err(|e| WaitError::WaitSet {
-                        reason: format!("{e:?}"),
-                    })?,
-            );
+        if let Some(l) = &listener {
+            // SAFETY: the descriptor is only passed to ppoll (never closed or
+            // read here); it stays valid as long as the listener, which
+            // `Entry` owns next to this copy.
+            let fd = unsafe { l.file_descriptor().native_handle() };
+            self.pollfds.push(libc::pollfd {
+                fd,
+                events: libc::POLLIN,
+                revents: 0,
+            });
         }
         self.entries.push(Entry {
             topic: sub.topic().to_string(),
@@ -214,8 +232,13 @@ impl Waiter {
             }
             match self.strategy {
                 WaitStrategy::Event => {
-                    let slice = (deadline_ns - now).min(SIGNAL_SLICE_NS);
-                    if let Some(out) = self.block_on_events(slice)? {
+                    let block_until = deadline_ns.saturating_sub(EVENT_SPIN_TAIL_NS);
+                    if now < block_until {
+                        let slice = (block_until - now).min(SIGNAL_SLICE_NS);
+                        if let Some(out) = self.block_on_events(slice)? {
+                            return Ok(out);
+                        }
+                    } else if let Some(out) = spin_until_ready(self, deadline_ns, &mut spins)? {
                         return Ok(out);
                     }
                 }
@@ -236,57 +259,59 @@ impl Waiter {
         }
     }
 
-    /// Block up to `slice_ns` on the listeners. `Some(outcome)` ends the wait.
+    /// Block up to `slice_ns` (exact, ns) until a listener is notified, then
+    /// drain the notifications (non-blocking) so the next wait blocks again.
+    /// `Some(outcome)` ends the wait: a signal (`EINTR`) that is a
+    /// termination request gives [`WaitOutcome::Terminated`]; otherwise the
+    /// caller re-checks data and the deadline.
     fn block_on_events(&mut self, slice_ns: u64) -> Result<Option<WaitOutcome>, WaitError> {
-        let timeout = Duration::from_nanos(slice_ns);
-        if self.entries.len() == 1 {
-            let e = &self.entries[0];
-            let Some(l) = &e.listener else {
-                return Err(WaitError::EventsDisabled);
-            };
-            return match l.timed_wait(|_| {}, timeout) {
-                Ok(_) => Ok(None),
-                Err(ListenerWaitError::InterruptSignal) => Ok(None),
-                Err(err) => Err(WaitError::Listener {
-                    topic: e.topic.clone(),
-                    reason: format!("{err:?}"),
-                }),
-            };
+        if self.pollfds.len() != self.entries.len() {
+            return Err(WaitError::EventsDisabled);
         }
-        let Some(ws) = &self.waitset else {
-            return Err(WaitError::WaitSet {
-                reason: "no WaitSet although several topics are attached".into(),
-            });
+        let ts = libc::timespec {
+            tv_sec: (slice_ns / 1_000_000_000) as libc::time_t,
+            tv_nsec: (slice_ns % 1_000_000_000) as libc::c_long,
         };
-        // The guards borrow the WaitSet and the listeners, so they are
-        // re-created per wait (one epoll_ctl add + remove per topic).
-        let mut guards = Vec::with_capacity(self.entries.len());
-        for e in &self.entries {
-            if let Some(l) = &e.listener {
-                guards.push(
-                    ws.attach_notification(l)
-                        .map_err(|err| WaitError::WaitSet {
-                            reason: format!("attach {}: {err:?}", e.topic),
-                        })?,
-                );
-            }
+        for p in &mut self.pollfds {
+            p.revents = 0;
         }
-        let r = ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout);
-        drop(guards);
-        match r {
-            Ok(WaitSetRunResult::TerminationRequest) => {
-                latch_termination();
-                return Ok(Some(WaitOutcome::Terminated));
+        // SAFETY: `pollfds` is a valid, writable array of `len` pollfd whose
+        // descriptors belong to live listeners; `ts` is a valid timespec and
+        // the signal mask pointer may be null. ppoll only writes `revents`.
+        let rc = unsafe {
+            libc::ppoll(
+                self.pollfds.as_mut_ptr(),
+                self.pollfds.len() as libc::nfds_t,
+                &ts,
+                core::ptr::null(),
+            )
+        };
+        if rc < 0 {
+            let err = std::io::Error::last_os_error();
+            if err.kind() == std::io::ErrorKind::Interrupted {
+                // iceoryx2's handler consumes the flag when read: latch it.
+                if SignalHandler::termination_requested() {
+                    latch_termination();
+                    return Ok(Some(WaitOutcome::Terminated));
+                }
+                return Ok(None);
             }
-            Ok(_) => {}
-            Err(err) => {
-                return Err(WaitError::WaitSet {
-                    reason: format!("{err:?}"),
-                });
-            }
+            return Err(WaitError::Listener {
+                topic: self
+                    .entries
+                    .first()
+                    .map(|e| e.topic.clone())
+                    .unwrap_or_default(),
+                reason: format!("ppoll failed: {err}"),
+            });
         }
-        // Consume the notifications so the next wait blocks again.
-        for e in &self.entries {
+        if rc == 0 {
+            return Ok(None);
+        }
+        for (e, p) in self.entries.iter().zip(&self.pollfds) {
+            if p.revents == 0 {
+                continue;
+            }
             if let Some(l) = &e.listener {
                 match l.try_wait(|_| {}) {
                     Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
@@ -361,5 +386,194 @@ fn spin_until_ready(
             *spins = 0;
             return Ok(None);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::msg::LockstepAck;
+    use crate::{Bus, BusOptions};
+    use core::sync::atomic::{AtomicU32, Ordering};
+    use std::time::Duration;
+
+    static COUNTER: AtomicU32 = AtomicU32::new(0);
+
+    const GUARD: Duration = Duration::from_secs(5); // failure guard only
+
+    fn instance(tag: &str) -> String {
+        format!(
+            "wt{}_{}_{}",
+            std::process::id(),
+            tag,
+            COUNTER.fetch_add(1, Ordering::Relaxed)
+        )
+    }
+
+    /// Runs `f` while a helper thread (own Bus on `instance`) publishes one
+    /// sample on topic `name` either when `f` finishes (never, if
+    /// `publish_at_once` is false) or, as a rescue if `f` hangs, after
+    /// [`GUARD`]. The publisher lives until `f` returns. Returns whether the
+    /// rescue fired.
+    fn with_rescue_publisher(
+        instance: &str,
+        name: &'static str,
+        publish_at_once: bool,
+        f: impl FnOnce(),
+    ) -> bool {
+        let (done_tx, done_rx) = std::sync::mpsc::channel::<()>();
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel::<()>();
+        let inst = instance.to_string();
+        let h = std::thread::spawn(move || {
+            let b = Bus::open(&BusOptions::new(&inst, "helper").with_events(true)).unwrap();
+            let mut p = b.publisher_on::<LockstepAck>(name).unwrap();
+            ready_tx.send(()).unwrap();
+            let rescue = if publish_at_once {
+                false
+            } else {
+                done_rx.recv_timeout(GUARD).is_err()
+            };
+            if publish_at_once || rescue {
+                p.publish(&LockstepAck {
+                    tick: 7,
+                    ..Default::default()
+                })
+                .unwrap();
+            }
+            // keep the publisher alive until `f` is done: iceoryx2 drops
+            // the unread samples of a publisher that goes away
+            let _ = done_rx.recv_timeout(GUARD);
+            rescue
+        });
+        ready_rx.recv().unwrap();
+        f();
+        let _ = done_tx.send(());
+        drop(done_tx);
+        h.join().unwrap()
+    }
+
+    fn waiters(b: &Bus) -> (Waiter, Waiter, [crate::Subscriber<LockstepAck>; 2]) {
+        let sa = b.subscriber_on::<LockstepAck>("a").unwrap();
+        let sb = b.subscriber_on::<LockstepAck>("b").unwrap();
+        let mut one = b.waiter(WaitStrategy::Event).unwrap();
+        one.attach(&sa).unwrap();
+        let mut two = b.waiter(WaitStrategy::Event).unwrap();
+        two.attach(&sb).unwrap();
+        two.attach(&sa).unwrap();
+        (one, two, [sa, sb])
+    }
+
+    /// Regression: a remaining time under 1 µs became `SO_RCVTIMEO {0,0}`
+    /// ("no timeout") inside iceoryx2 and blocked until the next
+    /// notification (here: the rescue sample, turning Timeout into Ready).
+    #[test]
+    fn past_and_sub_microsecond_deadlines_time_out_without_blocking() {
+        let inst = instance("past");
+        let b = Bus::open(&BusOptions::new(&inst, "n").with_events(true)).unwrap();
+        let _pb = b.publisher_on::<LockstepAck>("b").unwrap();
+        let (mut one, mut two, _subs) = waiters(&b);
+        let rescued = with_rescue_publisher(&inst, "a", false, || {
+            for w in [&mut one, &mut two] {
+                let now = now_ns();
+                assert_eq!(w.wait_until(now - 1_000).unwrap(), WaitOutcome::Timeout);
+                assert_eq!(w.wait_until(now_ns()).unwrap(), WaitOutcome::Timeout);
+                for ahead in [1, 100, 500, 999, 1_500] {
+                    let d = now_ns() + ahead;
+                    assert_eq!(w.wait_until(d).unwrap(), WaitOutcome::Timeout);
+                    assert!(now_ns() >= d);
+                }
+                assert_eq!(w.wait_for(0).unwrap(), WaitOutcome::Timeout);
+            }
+        });
+        assert!(!rescued, "a wait blocked until the rescue notification");
+    }
+
+    #[test]
+    fn deadline_ahead_times_out_at_or_after_deadline() {
+        let inst = instance("ahead");
+        let b = Bus::open(&BusOptions::new(&inst, "n").with_events(true)).unwrap();
+        let _pa = b.publisher_on::<LockstepAck>("a").unwrap();
+        let _pb = b.publisher_on::<LockstepAck>("b").unwrap();
+        let (mut one, mut two, _subs) = waiters(&b);
+        for w in [&mut one, &mut two] {
+            for ahead in [2_000_000, 500_000, EVENT_SPIN_TAIL_NS, 1] {
+                let d = now_ns() + ahead;
+                assert_eq!(w.wait_until(d).unwrap(), WaitOutcome::Timeout);
+                assert!(now_ns() >= d, "returned before the deadline");
+            }
+        }
+    }
+
+    #[test]
+    fn data_before_deadline_is_ready() {
+        let inst = instance("ready");
+        let b = Bus::open(&BusOptions::new(&inst, "n").with_events(true)).unwrap();
+        let mut pb = b.publisher_on::<LockstepAck>("b").unwrap();
+        let (mut one, mut two, mut subs) = waiters(&b);
+        // queued before the wait, deadline 2 ms ahead ("b": only `two` sees it)
+        pb.publish(&LockstepAck::default()).unwrap();
+        assert_eq!(
+            two.wait_until(now_ns() + 2_000_000).unwrap(),
+            WaitOutcome::Ready
+        );
+        assert_eq!(
+            one.wait_until(now_ns() + 2_000_000).unwrap(),
+            WaitOutcome::Timeout
+        );
+        assert!(subs[1].latest().unwrap().is_some());
+        // consumed; its notification drained or pending: no false Ready
+        assert_eq!(
+            two.wait_until(now_ns() + 2_000_000).unwrap(),
+            WaitOutcome::Timeout
+        );
+        // published by a peer ("a") while blocked: wakes with Ready
+        for w in [&mut one, &mut two] {
+            let mut out = None;
+            with_rescue_publisher(&inst, "a", true, || {
+                out = Some(
+                    w.wait_until(now_ns() + 2 * GUARD.as_nanos() as u64)
+                        .unwrap(),
+                );
+            });
+            assert_eq!(out, Some(WaitOutcome::Ready));
+            assert_eq!(subs[0].latest().unwrap().map(|m| m.tick), Some(7));
+        }
+    }
+
+    fn overshoot_stats(w: &mut Waiter) -> (u64, u64, u64) {
+        let mut v = Vec::with_capacity(200);
+        for _ in 0..200 {
+            let d = now_ns() + 500_000;
+            assert_eq!(w.wait_until(d).unwrap(), WaitOutcome::Timeout);
+            v.push(now_ns().saturating_sub(d));
+        }
+        v.sort_unstable();
+        (v[100], v[198], v[199])
+    }
+
+    /// Measurement, not a test: `cargo test -p kestrel-bus --release --
+    /// --ignored --nocapture wait::tests::measure_overshoot`.
+    #[test]
+    #[ignore = "measurement: prints overshoot figures, asserts nothing on timing"]
+    fn measure_overshoot() {
+        let inst = instance("meas");
+        let b = Bus::open(&BusOptions::new(&inst, "n").with_events(true)).unwrap();
+        let _p1 = b.publisher_on::<LockstepAck>("a").unwrap();
+        let _p2 = b.publisher_on::<LockstepAck>("b").unwrap();
+        let s1 = b.subscriber_on::<LockstepAck>("a").unwrap();
+        let s2 = b.subscriber_on::<LockstepAck>("b").unwrap();
+        let mut w1 = b.waiter(WaitStrategy::Event).unwrap();
+        w1.attach(&s1).unwrap();
+        let (p50, p99, max) = overshoot_stats(&mut w1);
+        println!(
+            "event, 1 topic (Listener): wait_until(now+500us) overshoot p50 {p50} ns, p99 {p99} ns, max {max} ns"
+        );
+        let mut w2 = b.waiter(WaitStrategy::Event).unwrap();
+        w2.attach(&s1).unwrap();
+        w2.attach(&s2).unwrap();
+        let (p50, p99, max) = overshoot_stats(&mut w2);
+        println!(
+            "event, 2 topics (WaitSet): wait_until(now+500us) overshoot p50 {p50} ns, p99 {p99} ns, max {max} ns"
+        );
     }
 }
