@@ -1,43 +1,15 @@
 //! Small conversions between bus message arrays and nalgebra types used by the
-//! nodes (kept local so the nodes only depend on `kestrel_bus::msg`).
+//! nodes (the array conversions are `kestrel_bus::convert`'s).
 //! Rotation matrices in messages are row-major; quaternions `[w, x, y, z]`.
 
 use kestrel_control::so3;
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Matrix3;
 
-/// Row-major array `[r11, r12, r13, r21, …, r33]` of `m`.
-#[must_use]
-pub fn row_major(m: &Matrix3<f64>) -> [f64; 9] {
-    [
-        m[(0, 0)],
-        m[(0, 1)],
-        m[(0, 2)],
-        m[(1, 0)],
-        m[(1, 1)],
-        m[(1, 2)],
-        m[(2, 0)],
-        m[(2, 1)],
-        m[(2, 2)],
-    ]
-}
-
-/// Matrix from a row-major array (inverse of [`row_major`]).
-#[must_use]
-pub fn from_row_major(a: &[f64; 9]) -> Matrix3<f64> {
-    Matrix3::new(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8])
-}
-
-/// `[x, y, z]` of a vector.
-#[must_use]
-pub fn arr3(v: &Vector3<f64>) -> [f64; 3] {
-    [v.x, v.y, v.z]
-}
-
-/// Vector from `[x, y, z]`.
-#[must_use]
-pub fn vec3(a: &[f64; 3]) -> Vector3<f64> {
-    Vector3::new(a[0], a[1], a[2])
-}
+// The array ↔ nalgebra conversions are the bus's own edge conversions
+// (`kestrel_bus::convert`), re-exported under the names the nodes use.
+pub use kestrel_bus::convert::{
+    arr3, matrix_from_row_major as from_row_major, matrix_to_row_major as row_major, vec3,
+};
 
 /// Rotation (body→inertial) of a `[w, x, y, z]` quaternion (normalised first).
 #[must_use]
