@@ -337,10 +337,7 @@ fn realtime<B: IoBackend>(ctx: &mut Ctx, mut io: B, p: &mut Ports) -> anyhow::Re
             let now = now_ns();
             let mut got = false;
             for c in hold.take() {
-                ctx.status.worst_latency_ns = ctx
-                    .status
-                    .worst_latency_ns
-                    .max(now.saturating_sub(c.header.source_stamp_ns));
+                note_command_latency(&mut ctx.status.worst_latency_ns, now, c);
                 io.apply(c);
                 got = true;
             }
@@ -348,10 +345,7 @@ fn realtime<B: IoBackend>(ctx: &mut Ctx, mut io: B, p: &mut Ports) -> anyhow::Re
                 if let Some(b) = ctx.bench.as_mut() {
                     b.on_command(&c, now_ns());
                 }
-                ctx.status.worst_latency_ns = ctx
-                    .status
-                    .worst_latency_ns
-                    .max(now.saturating_sub(c.header.source_stamp_ns));
+                note_command_latency(&mut ctx.status.worst_latency_ns, now, &c);
                 io.apply(&c);
                 got = true;
             }
@@ -379,4 +373,13 @@ fn realtime<B: IoBackend>(ctx: &mut Ctx, mut io: B, p: &mut Ports) -> anyhow::Re
     p.truth.publish(&truth)?;
     tracing::info!(ticks = n, "flight duration reached; idle until stopped");
     idle(ctx)
+}
+
+/// Sensor-to-motor latency of an applied command: now − the stamp of the IMU
+/// sample it answers. A command that answers no IMU sample (attitude's safe
+/// output after an IMU timeout carries `source_stamp_ns = 0`) has none.
+fn note_command_latency(worst_ns: &mut u64, now_ns: u64, c: &ActuatorCommand) {
+    if c.header.source_stamp_ns != 0 {
+        *worst_ns = (*worst_ns).max(now_ns.saturating_sub(c.header.source_stamp_ns));
+    }
 }
