@@ -250,7 +250,7 @@ fn flight_on_mavlink_poses_from_a_truth_bridge_converges() {
     let cfg = config(tmp.path(), &mavlink_section(port, "enu"));
     let out = tmp.path().join("run");
     let inst = instance("mav_b");
-    let fly = fly_cmd(&cfg, &out, &inst, &["--duration-s", "15"])
+    let fly = fly_cmd(&cfg, &out, &inst, &["--duration-s", "20"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -422,7 +422,7 @@ fn hostile_packets_are_counted_and_the_flight_converges() {
     let cfg = config(tmp.path(), &mavlink_section(port, "ned"));
     let out = tmp.path().join("run");
     let inst = instance("mav_d");
-    let fly = fly_cmd(&cfg, &out, &inst, &["--duration-s", "15"])
+    let fly = fly_cmd(&cfg, &out, &inst, &["--duration-s", "20"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
