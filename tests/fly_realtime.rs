@@ -232,3 +232,70 @@ fn a_process_that_dies_is_reported_and_the_stack_is_stopped() {
     assert!(stderr.contains("signal: 9"), "{stderr}");
     assert_nothing_left(&out, &inst);
 }
+
+/// The pids of the four processes from the launcher's "processes (pid)" line.
+fn process_pids(text: &str) -> Vec<i32> {
+    let line = text
+        .lines()
+        .find(|l| l.contains("processes (pid)"))
+        .unwrap_or_else(|| panic!("no pid line in\n{text}"));
+    line.split(':')
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .map(|s| s.split_whitespace().nth(1).unwrap().parse().unwrap())
+        .collect()
+}
+
+/// A pause of the whole host (every process stopped at once, as a VM or
+/// laptop suspend does) is not a failure of any process: no watchdog may
+/// blame its producer for time the watching process itself did not run.
+/// Before the fix, a 0.1 s pause on the CI VM made io's command watchdog cut
+/// the motors for the rest of the pause, and the paper's soft position gains
+/// turned that into a 1.3 m sag.
+#[test]
+fn a_pause_of_the_whole_stack_trips_no_failsafe_and_the_flight_converges() {
+    let _g = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("pause");
+    let inst = instance("pause");
+    let (mut child, text) = spawn_fly(&["--timing", "realtime", "--duration-s", "20"], &out, &inst);
+    let log = out.join("stack.log");
+    wait_for(30.0, "the vehicle to be released", || {
+        std::fs::read_to_string(&log).is_ok_and(|l| l.contains("armed: the clock starts"))
+    });
+    let pids = process_pids(&text.lock().unwrap());
+    assert_eq!(pids.len(), 4, "{pids:?}");
+    // Mid-flight (the vehicle near the setpoint, still settling): stop the
+    // launcher and all four processes for 300 ms (6 command timeouts).
+    std::thread::sleep(Duration::from_secs(10));
+    let all: Vec<i32> = std::iter::once(child.id() as i32).chain(pids).collect();
+    for p in &all {
+        // SAFETY: plain kill(2) of our launcher and its children.
+        assert_eq!(unsafe { libc_kill(*p, 19) }, 0, "SIGSTOP {p}");
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    for p in all.iter().rev() {
+        // SAFETY: as above (SIGCONT).
+        assert_eq!(unsafe { libc_kill(*p, 18) }, 0, "SIGCONT {p}");
+    }
+    let status = wait_exit(&mut child, 120);
+    let stdout = text.lock().unwrap().clone();
+    assert!(status.success(), "{status}\n{stdout}");
+    // The pause happened where it matters: io missed its ~300 plant deadlines.
+    let io = processes_json(&out)
+        .into_iter()
+        .find(|p| p["name"] == "io")
+        .unwrap();
+    let missed = io["missed_samples"].as_u64().unwrap();
+    assert!(missed >= 250, "io missed only {missed} ticks\n{stdout}");
+    assert!(
+        stdout.contains("reliability: 0 failsafe events"),
+        "a failsafe fired on a pause of the whole stack:\n{stdout}"
+    );
+    let err = summary_json(&out)["final_position_error_norm_m"]
+        .as_f64()
+        .unwrap();
+    assert!(err < 0.2, "final position error {err} m >= 0.2 m\n{stdout}");
+    assert_nothing_left(&out, &inst);
+}

@@ -3,7 +3,8 @@
 
 use crate::convert::{from_row_major, rotation_of_quaternion, vec3};
 use crate::failsafe::{
-    AttitudeFailsafeParams, AttitudeMode, EventQueue, FailsafeEvent, SETPOINT_MODE_LAND, TimedEvent,
+    AttitudeFailsafeParams, AttitudeMode, EventQueue, FailsafeEvent, SETPOINT_MODE_LAND,
+    TimedEvent, UnwatchedTime,
 };
 use kestrel_bus::msg::{ActuatorCommand, AttitudeSetpoint, Header, ImuSample, mode};
 use kestrel_config::StackConfig;
@@ -44,6 +45,8 @@ pub struct AttitudeNode {
     rd: Matrix3<f64>,
     omega_d_rps: Vector3<f64>,
     last_imu_stamp_ns: Option<u64>,
+    /// Stalls of the node itself.
+    unwatched: UnwatchedTime,
     seq: u64,
     fs: AttitudeFailsafeParams,
     fs_mode: AttitudeMode,
@@ -91,6 +94,7 @@ impl AttitudeNode {
             rd: Matrix3::identity(),
             omega_d_rps: Vector3::zeros(),
             last_imu_stamp_ns: None,
+            unwatched: UnwatchedTime::default(),
             seq: 0,
             fs,
             fs_mode: AttitudeMode::Starting,
@@ -237,7 +241,7 @@ impl AttitudeNode {
     pub fn on_tick(&mut self, now_ns: u64) -> Option<ActuatorCommand> {
         let to = self.fs.imu_timeout_ns?;
         let last = self.last_imu_stamp_ns?;
-        let age = now_ns.saturating_sub(last);
+        let age = self.unwatched.watched(last, now_ns);
         if age <= to || self.fs_mode == AttitudeMode::Disarmed {
             return None;
         }
@@ -248,6 +252,16 @@ impl AttitudeNode {
             ..Header::default()
         };
         Some(self.imu_lost(header, age))
+    }
+
+    /// The node itself did not run from `start_ns` to `end_ns` (node time;
+    /// [`crate::failsafe::unwatched_interval`]): not counted toward the IMU
+    /// timeout of [`AttitudeNode::on_tick`], since io could not be heard
+    /// meanwhile. A loss already detected stays detected until a sample.
+    pub fn excuse_stall(&mut self, start_ns: u64, end_ns: u64) {
+        if self.fs_mode != AttitudeMode::ImuLost {
+            self.unwatched.add(start_ns, end_ns);
+        }
     }
 
     /// Ground contact as reported by io (sim: `PlantTruth::ground_contact`;

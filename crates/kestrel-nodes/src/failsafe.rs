@@ -363,14 +363,83 @@ impl AttitudeMode {
     }
 }
 
+/// A node whose own loop was away from its work for longer than its nominal
+/// period plus this much, ns, was stalled (descheduled, the host paused, a
+/// page fault storm, …): its watchdogs do not count the stall
+/// ([`CommandWatchdog::excuse_stall`], [`crate::AttitudeNode::excuse_stall`],
+/// [`VisionMonitor::excuse_stall`]).
+///
+/// Why: a watchdog judges its *producer*; while the watching node itself was
+/// not running, the producer could not have been heard, so that time is not
+/// evidence of silence. On a stalled host every process pauses at once and,
+/// without this, every watchdog fires on resume although every producer is
+/// healthy (seen on the shared CI VM: a 0.1 s pause tripped io's command
+/// watchdog and cut the motors for the rest of the pause). A stall of the
+/// watching node delays detection of a really dead producer by at most the
+/// stall's length; it never triggers a failsafe by itself.
+pub const SELF_STALL_SLACK_NS: u64 = 5_000_000;
+
+/// The interval a node with nominal period `period_ns` did not watch between
+/// two wakes at `prev_wake_ns` and `wake_ns` (see [`SELF_STALL_SLACK_NS`]):
+/// `(prev_wake + period, wake)` when the gap exceeds `period + slack`.
+pub fn unwatched_interval(prev_wake_ns: u64, wake_ns: u64, period_ns: u64) -> Option<(u64, u64)> {
+    let start = prev_wake_ns.saturating_add(period_ns);
+    (wake_ns.saturating_sub(prev_wake_ns) > period_ns.saturating_add(SELF_STALL_SLACK_NS))
+        .then_some((start, wake_ns))
+}
+
+/// The most recent intervals a node did not watch (its own stalls), in its
+/// time base; a fixed array, no allocation.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct UnwatchedTime {
+    intervals: [(u64, u64); Self::CAPACITY],
+    next: usize,
+}
+
+impl UnwatchedTime {
+    /// Intervals kept (the oldest is forgotten first; forgetting only makes
+    /// a watchdog stricter).
+    pub const CAPACITY: usize = 4;
+
+    /// The node did not watch from `start_ns` to `end_ns`.
+    pub fn add(&mut self, start_ns: u64, end_ns: u64) {
+        if end_ns > start_ns {
+            self.intervals[self.next] = (start_ns, end_ns);
+            self.next = (self.next + 1) % Self::CAPACITY;
+        }
+    }
+
+    /// Unwatched time within `[from_ns, to_ns]`, ns.
+    pub fn within(&self, from_ns: u64, to_ns: u64) -> u64 {
+        self.intervals
+            .iter()
+            .map(|&(a, b)| b.min(to_ns).saturating_sub(a.max(from_ns)))
+            .sum()
+    }
+
+    /// Watched time between `from_ns` and `to_ns`, ns.
+    pub fn watched(&self, from_ns: u64, to_ns: u64) -> u64 {
+        to_ns
+            .saturating_sub(from_ns)
+            .saturating_sub(self.within(from_ns, to_ns))
+    }
+}
+
 /// io's watchdog on the actuator command: after `timeout_ns` without a new
-/// command (in io's time base) it supplies the safe output, every poll, until
-/// a command arrives. Inactive before the first command (io is disarmed then).
+/// command (in io's time base, counting only time io was running: see
+/// [`CommandWatchdog::excuse_stall`]) it supplies the safe output, every poll,
+/// until a command arrives. Inactive before the first command (io is disarmed
+/// then).
 #[derive(Debug, Clone)]
 pub struct CommandWatchdog {
     timeout_ns: u64,
     safe: SafeOutputParams,
+    /// Watched time of the newest command, ns.
     last_ns: Option<u64>,
+    /// io time not watched (stalls of io itself), ns.
+    unwatched_ns: u64,
+    /// The latest watched time seen (watched time never runs backwards), ns.
+    watched_ns: u64,
     stale: bool,
     events: EventQueue,
 }
@@ -382,6 +451,8 @@ impl CommandWatchdog {
             timeout_ns,
             safe,
             last_ns: None,
+            unwatched_ns: 0,
+            watched_ns: 0,
             stale: false,
             events: EventQueue::default(),
         }
@@ -398,14 +469,33 @@ impl CommandWatchdog {
             self.stale = false;
             self.events.push(now_ns, FailsafeEvent::CommandRestored);
         }
-        self.last_ns = Some(now_ns);
+        self.last_ns = Some(self.watched(now_ns));
+    }
+
+    /// io itself did not run for `gap_ns` (e.g. the plant ticks a realtime io
+    /// integrates at once after missing their deadlines): that time does not
+    /// count toward the command's age. Call it before those ticks: io time
+    /// then stands still for the watchdog until it has caught up, so a
+    /// command received during the catch-up is as fresh as it really is.
+    /// A loss already detected stays detected (the age never decreases).
+    pub fn excuse_stall(&mut self, gap_ns: u64) {
+        self.unwatched_ns = self.unwatched_ns.saturating_add(gap_ns);
+    }
+
+    /// io time `now_ns` minus the unwatched time, never decreasing, ns.
+    fn watched(&mut self, now_ns: u64) -> u64 {
+        let w = now_ns
+            .saturating_sub(self.unwatched_ns)
+            .max(self.watched_ns);
+        self.watched_ns = w;
+        w
     }
 
     /// At io time `now_ns`: the safe command to apply if the newest command is
     /// stale (every call while stale), else `None`.
     pub fn poll(&mut self, now_ns: u64) -> Option<ActuatorCommand> {
         let last = self.last_ns?;
-        let age = now_ns.saturating_sub(last);
+        let age = self.watched(now_ns).saturating_sub(last);
         if age <= self.timeout_ns {
             return None;
         }
@@ -469,6 +559,8 @@ pub struct VisionMonitor {
     timeout_ns: u64,
     hold_ns: u64,
     last_accept_ns: Option<u64>,
+    /// Stalls of guidance itself.
+    unwatched: UnwatchedTime,
     state: VisionState,
 }
 
@@ -479,6 +571,7 @@ impl VisionMonitor {
             timeout_ns,
             hold_ns,
             last_accept_ns: None,
+            unwatched: UnwatchedTime::default(),
             state: VisionState::Starting,
         }
     }
@@ -499,9 +592,7 @@ impl VisionMonitor {
         match self.state {
             VisionState::Hold { .. } | VisionState::Land => true,
             VisionState::Starting => false,
-            VisionState::Tracking => self
-                .last_accept_ns
-                .is_some_and(|t| now_ns.saturating_sub(t) > self.timeout_ns),
+            VisionState::Tracking => self.age_ns(now_ns).is_some_and(|age| age > self.timeout_ns),
         }
     }
 
@@ -511,10 +602,22 @@ impl VisionMonitor {
         self.state = VisionState::Tracking;
     }
 
+    /// Guidance itself did not run from `start_ns` to `end_ns`
+    /// ([`unwatched_interval`]): not counted toward the vision timeout (poses
+    /// could not be received meanwhile). The hold timer is not shortened.
+    pub fn excuse_stall(&mut self, start_ns: u64, end_ns: u64) {
+        self.unwatched.add(start_ns, end_ns);
+    }
+
+    /// Watched time since the last accepted pose at `now_ns`, ns.
+    fn age_ns(&self, now_ns: u64) -> Option<u64> {
+        self.last_accept_ns
+            .map(|t| self.unwatched.watched(t, now_ns))
+    }
+
     /// Advance the state at `now_ns`; returns the event of a transition.
     pub fn poll(&mut self, now_ns: u64) -> Option<FailsafeEvent> {
-        let last = self.last_accept_ns?;
-        let age = now_ns.saturating_sub(last);
+        let age = self.age_ns(now_ns)?;
         match self.state {
             VisionState::Tracking if age > self.timeout_ns => {
                 self.state = VisionState::Hold { since_ns: now_ns };

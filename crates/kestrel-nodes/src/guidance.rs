@@ -268,6 +268,13 @@ impl GuidanceNode {
         Some(self.update(&pose, now_ns, dt_s))
     }
 
+    /// Guidance itself did not run from `start_ns` to `end_ns` (node time;
+    /// [`crate::failsafe::unwatched_interval`]): not counted toward the
+    /// vision timeout (poses could not be received meanwhile).
+    pub fn excuse_stall(&mut self, start_ns: u64, end_ns: u64) {
+        self.vision.excuse_stall(start_ns, end_ns);
+    }
+
     /// Vision-loss check at node time `now_ns`; call it on the guidance
     /// period (also with trigger `pose`, e.g. on the wait timeout). Returns,
     /// while vision is lost: during the hold the last setpoint re-stamped at

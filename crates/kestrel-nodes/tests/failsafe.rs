@@ -7,7 +7,8 @@
 use kestrel_bus::msg::{AttitudeSetpoint, Header, ImuSample, PoseSample, PositionSetpoint, mode};
 use kestrel_config::StackConfig;
 use kestrel_nodes::failsafe::{
-    AttitudeMode, CommandWatchdog, FailsafeEvent, SETPOINT_MODE_LAND, SafeOutputParams, VisionState,
+    AttitudeMode, CommandWatchdog, FailsafeEvent, SELF_STALL_SLACK_NS, SETPOINT_MODE_LAND,
+    SafeOutputParams, UnwatchedTime, VisionState, unwatched_interval,
 };
 use kestrel_nodes::sim::{
     self, FaultWindow, Faults, PoseFault, SimObserver, TickEvents, run_with_faults,
@@ -458,6 +459,116 @@ fn command_watchdog_fires_once_and_restores() {
         ]
     );
     assert!(e[0].to_string().contains("stale"));
+}
+
+#[test]
+fn unwatched_interval_only_for_gaps_beyond_period_plus_slack() {
+    let p = 2_000_000;
+    assert_eq!(unwatched_interval(10, 10 + p, p), None);
+    assert_eq!(
+        unwatched_interval(10, 10 + p + SELF_STALL_SLACK_NS, p),
+        None
+    );
+    assert_eq!(
+        unwatched_interval(10, 10 + 100_000_000, p),
+        Some((10 + p, 10 + 100_000_000))
+    );
+}
+
+#[test]
+fn unwatched_time_counts_overlaps_and_forgets_the_oldest() {
+    let mut u = UnwatchedTime::default();
+    u.add(100, 200);
+    u.add(300, 400);
+    assert_eq!(u.within(0, 1000), 200);
+    assert_eq!(u.within(150, 350), 100);
+    assert_eq!(u.watched(150, 350), 100);
+    assert_eq!(u.watched(500, 400), 0, "reversed range");
+    for i in 0..UnwatchedTime::CAPACITY as u64 {
+        u.add(1000 + 10 * i, 1005 + 10 * i);
+    }
+    assert_eq!(u.within(0, 1000), 0, "older intervals forgotten");
+    assert_eq!(u.within(0, 2000), 5 * UnwatchedTime::CAPACITY as u64);
+}
+
+#[test]
+fn command_watchdog_excuses_a_stall_of_io_but_still_detects_a_dead_producer() {
+    let to = 50_000_000;
+    let mut w = CommandWatchdog::new(to, SafeOutputParams::default());
+    w.on_command(0);
+    // io itself away for 100 ms (a host pause): not counted ...
+    w.excuse_stall(100_000_000);
+    assert!(w.poll(120_000_000).is_none(), "20 ms watched, not stale");
+    // ... but the producer stays silent: stale 50 ms of watched time later.
+    assert!(w.poll(150_000_000).is_none());
+    assert!(w.poll(150_000_001).is_some());
+    assert_eq!(
+        w.pop_event().map(|e| e.event),
+        Some(FailsafeEvent::CommandStale { age_ns: 50_000_001 })
+    );
+    // A command queued before the stall and received during io's catch-up
+    // is as fresh as the end of the stall (io's clock stands still for the
+    // watchdog until it has caught up).
+    let mut w = CommandWatchdog::new(to, SafeOutputParams::default());
+    w.on_command(0);
+    w.excuse_stall(300_000_000); // ticks 1..=300 ms integrated at once
+    w.on_command(1_000_000); // received on the first catch-up tick
+    for t_ms in 2..=300 {
+        assert!(w.poll(t_ms * 1_000_000).is_none(), "stale at {t_ms} ms");
+    }
+    assert!(w.poll(350_000_000).is_none());
+    assert!(w.poll(351_000_000).is_some());
+    // Once stale, a further stall does not hide the loss.
+    w.excuse_stall(1_000_000_000);
+    assert!(w.poll(160_000_000).is_some());
+    assert!(w.is_stale());
+}
+
+#[test]
+fn attitude_imu_watchdog_excuses_its_own_stall_only() {
+    let c = cfg("");
+    let to = c.failsafe.imu_timeout_ms as u64 * 1_000_000;
+    let mut a = AttitudeNode::from_config(&c).unwrap();
+    a.on_setpoint(&setpoint(0, 1, mode::NORMAL));
+    a.on_imu(&imu(2_000_000, 1));
+    // Attitude (and io) paused from 4 ms for 3 timeouts.
+    let (s0, s1) = (4_000_000, 4_000_000 + 3 * to);
+    a.excuse_stall(s0, s1);
+    assert!(a.on_tick(s1 + 1_000_000).is_none());
+    // The newest sample taken on resume is the one from before the pause
+    // (io has not caught up yet): still not stale.
+    a.on_imu(&imu(3_000_000, 2));
+    assert!(a.on_tick(s1 + 2_000_000).is_none());
+    // Still no new sample a full (watched) timeout later: the safe output.
+    assert!(a.on_tick(s1 + to - 1_000_000).is_none());
+    let safe = a.on_tick(s1 + to + 1_000_000).unwrap();
+    assert_eq!(safe.armed, 0);
+    assert_eq!(a.failsafe_mode(), AttitudeMode::ImuLost);
+    // A fresh sample restores control; a later silence is judged afresh.
+    let t = s1 + to + 2_000_000;
+    let cmd = a.on_imu(&imu(t, 3));
+    assert_eq!((cmd.mode, cmd.armed), (mode::NORMAL, 1));
+    assert!(a.on_tick(t + to).is_none());
+    assert!(a.on_tick(t + to + 1).is_some());
+}
+
+#[test]
+fn vision_monitor_excuses_a_stall_of_guidance() {
+    let mut m = kestrel_nodes::failsafe::VisionMonitor::new(250_000_000, 1_000_000_000);
+    m.on_accept(0);
+    m.excuse_stall(100_000_000, 400_000_000);
+    assert_eq!(m.poll(400_000_000), None);
+    assert!(!m.is_reacquisition(400_000_000));
+    assert!(matches!(
+        m.poll(550_000_001),
+        Some(FailsafeEvent::VisionLost { .. })
+    ));
+    m.on_accept(600_000_000);
+    assert_eq!(m.state(), VisionState::Tracking);
+    assert!(
+        m.poll(850_000_001).is_some(),
+        "a stall before the pose is not excused again"
+    );
 }
 
 #[test]

@@ -18,6 +18,7 @@ use kestrel_bus::msg::{
 };
 use kestrel_bus::{Publisher, Subscriber, WaitOutcome, now_ns};
 use kestrel_nodes::AttitudeNode;
+use kestrel_nodes::failsafe::unwatched_interval;
 
 struct Ports {
     imu: Subscriber<ImuSample>,
@@ -131,12 +132,21 @@ fn realtime(ctx: &mut Ctx, mut node: AttitudeNode, p: &mut Ports) -> anyhow::Res
     waiter.attach(&p.imu)?;
     let period_ns = ctx.cfg.step_ns() * ctx.cfg.imu_period_ticks().max(1);
     let mut expected_ns = now_ns() + period_ns;
+    let mut prev_wake_ns = now_ns();
     ctx.status.publish(now_ns());
     loop {
         // Deadline: the next expected sample (sleep_spin spins just before
         // it); a timeout only re-arms the wait.
         let deadline = expected_ns.max(now_ns() + period_ns / 2);
-        match waiter.wait_until(deadline)? {
+        let outcome = waiter.wait_until(deadline)?;
+        // A gap between wakes well beyond the period is a stall of attitude
+        // itself: not counted toward the IMU timeout.
+        let wake_ns = now_ns();
+        if let Some((a, b)) = unwatched_interval(prev_wake_ns, wake_ns, period_ns) {
+            node.excuse_stall(a, b);
+        }
+        prev_wake_ns = wake_ns;
+        match outcome {
             WaitOutcome::Terminated => return Ok(()),
             WaitOutcome::Timeout => {
                 expected_ns = now_ns() + period_ns;

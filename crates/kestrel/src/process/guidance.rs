@@ -18,6 +18,7 @@ use kestrel_bus::msg::{AttitudeSetpoint, Header, LockstepAck, PoseSample, Positi
 use kestrel_bus::{Publisher, Subscriber, WaitOutcome, now_ns};
 use kestrel_config::GuidanceTrigger;
 use kestrel_nodes::GuidanceNode;
+use kestrel_nodes::failsafe::unwatched_interval;
 
 struct Ports {
     pose: Subscriber<PoseSample>,
@@ -206,6 +207,7 @@ fn realtime(ctx: &mut Ctx, node: &mut GuidanceNode, p: &mut Ports) -> anyhow::Re
         waiter.attach(&p.pose)?;
     }
     let mut pacer = kestrel_rt::Pacer::new(period_ns.max(1), now_ns() + period_ns)?;
+    let mut prev_wake_ns = now_ns();
     ctx.status.publish(now_ns());
     loop {
         let outcome = if fixed {
@@ -216,6 +218,13 @@ fn realtime(ctx: &mut Ctx, node: &mut GuidanceNode, p: &mut Ports) -> anyhow::Re
         if outcome == WaitOutcome::Terminated || ctx.stopping() {
             return Ok(());
         }
+        // A gap between wakes well beyond the period is a stall of guidance
+        // itself: not counted toward the vision timeout.
+        let wake_ns = now_ns();
+        if let Some((a, b)) = unwatched_interval(prev_wake_ns, wake_ns, period_ns) {
+            node.excuse_stall(a, b);
+        }
+        prev_wake_ns = wake_ns;
         apply_requests(node, p, now_ns(), ctx)?;
         let mut published = false;
         if fixed {

@@ -320,6 +320,11 @@ fn realtime<B: IoBackend>(ctx: &mut Ctx, mut io: B, p: &mut Ports) -> anyhow::Re
             return Ok(());
         }
         let target = tick.index.saturating_sub(release_index);
+        // Ticks whose deadline passed while io was not running (a stall of
+        // io itself): attitude could not be heard meanwhile, so they do not
+        // count toward the command's age (`failsafe::SELF_STALL_SLACK_NS`);
+        // the plant holds the last command through them, as motors do.
+        wd.excuse_stall(target.saturating_sub(k).saturating_mul(step_ns));
         // Integrate every tick up to the current deadline (missed periods
         // included: the plant never loses simulated time).
         while k <= target && k < n {
