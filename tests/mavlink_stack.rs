@@ -1,8 +1,10 @@
 //! MAVLink in the running stack (real time; lockstep cannot be driven by a
 //! wall-clock sender): `[vision] source = "mavlink"` fed by external senders
-//! (pymavlink `tests/mavlink/send_mocap.py`, and the hidden
-//! `kestrel __truth-bridge` that turns `PlantTruth` into ATT_POS_MOCAP), and the
-//! telemetry process watched and commanded by pymavlink `tests/mavlink/gcs.py`.
+//! (pymavlink `tests/mavlink/send_mocap.py`, a pymavlink TIMESYNC peer written
+//! out by the test ([`TIMESYNC_PEER_PY`]), and the hidden
+//! `kestrel __truth-bridge` that turns `PlantTruth` into ATT_POS_MOCAP, also
+//! stopped mid-flight to test the vision-lost failsafe), and the telemetry
+//! process watched and commanded by pymavlink `tests/mavlink/gcs.py`.
 //!
 //! The python tests skip (with a message) when `python3 -c "import pymavlink"`
 //! fails; CI installs pymavlink. Flights run one at a time (a lock). Every
@@ -48,12 +50,20 @@ fn free_port() -> u16 {
 /// config/sitl.toml with a 100 Hz zero-latency camera (the nominal rate of the
 /// MAVLink sender: guidance runs on every pose) plus `extra` sections.
 fn config(dir: &Path, extra: &str) -> PathBuf {
-    let base = std::fs::read_to_string(repo().join("config/sitl.toml")).unwrap();
+    config_from("config/sitl.toml", dir, extra)
+}
+
+/// [`config`] with the repository file `base` (which has a `[camera]`
+/// section) in place of config/sitl.toml.
+fn config_from(base: &str, dir: &Path, extra: &str) -> PathBuf {
+    let base = std::fs::read_to_string(repo().join(base)).unwrap();
     let needle = "[camera]\n";
-    let i = base.find(needle).expect("sitl.toml has a [camera] section");
+    let i = base
+        .find(needle)
+        .expect("the base config has a [camera] section");
     let mut text = base[..i].to_string();
     text.push_str("[camera]\nrate_hz = 100.0\nlatency_ms = 0.0\nposition_noise_std_m = 0.0\n\n");
-    // Skip the rest of sitl's [camera] table.
+    // Skip the rest of the base's [camera] table.
     let rest = &base[i + needle.len()..];
     let next = rest.find("\n[").map_or(rest.len(), |j| j + 1);
     text.push_str(&rest[next..]);
@@ -536,4 +546,443 @@ fn replayed_poses_match_the_recording() {
             "latency kept"
         );
     }
+}
+
+/// Wait (failure guard 60 s) until io announces the release in the
+/// launcher's stack.log ("armed: the clock starts").
+fn wait_release(out: &Path) {
+    wait_for(60.0, "the release", || {
+        std::fs::read_to_string(out.join("stack.log")).is_ok_and(|l| l.contains("the clock starts"))
+    });
+}
+
+/// Modes of `v` in order, consecutive repeats collapsed.
+fn collapsed(v: impl IntoIterator<Item = u32>) -> Vec<u32> {
+    let mut out: Vec<u32> = Vec::new();
+    for m in v {
+        if out.last() != Some(&m) {
+            out.push(m);
+        }
+    }
+    out
+}
+
+/// (f) Issue 8: the MAVLink pose sender (the truth bridge) goes silent 3 s
+/// after the release, the vehicle airborne. Vision publishes nothing more and
+/// says so in its status (mode FAILSAFE, "no pose for <n> ms", rate → 0);
+/// guidance's vision timeout trips (HOLD), the hold expires (LAND setpoints),
+/// attitude lands and disarms on ground contact, and the vehicle ends on the
+/// ground. Config: tests/configs/faults_sitl.toml (ground at z = 3 m, 2 m
+/// below the setpoint) with the 100 Hz MAVLink source and the default
+/// failsafe timings (vision 250 ms, hold 1 s, descent 0.5 m/s: on the ground
+/// about 5.5 s after the silence; the flight lasts 14 s). The sleep only
+/// chooses when the sender stops; every assertion reads the run folder.
+#[test]
+fn a_silent_mavlink_sender_trips_vision_lost_then_the_vehicle_lands() {
+    use kestrel_bus::msg::{ActuatorCommand, AttitudeSetpoint, mode};
+    use kestrel_recorder::LogEvent;
+    let _g = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let cfg = config_from(
+        "tests/configs/faults_sitl.toml",
+        tmp.path(),
+        &mavlink_section(port, "enu"),
+    );
+    let out = tmp.path().join("run");
+    let inst = instance("mav_f");
+    let fly = fly_cmd(&cfg, &out, &inst, &["--duration-s", "14"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let b = bridge(&cfg, &inst, port, "enu", &[]);
+    wait_release(&out);
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    let b_out = stop(b);
+    // The bridge has exited: nothing is sent from here on.
+    let silent_ns = kestrel_bus::now_ns();
+    let o = fly.wait_with_output().unwrap();
+    assert_ok(&o, "kestrel fly (mavlink sender goes silent)");
+    let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+    let ctx = format!("\n--- fly stdout\n{stdout}\n--- bridge\n{b_out}");
+    let sent: serde_json::Value = serde_json::from_str(b_out.trim().lines().last().unwrap())
+        .unwrap_or_else(|e| panic!("bridge summary: {e}{ctx}"));
+    assert!(sent["sent"].as_u64().unwrap() > 200, "{ctx}");
+
+    let msgs = messages(&out);
+    let poses: Vec<PoseSample> = decoded(&msgs, "/pose");
+    let truth: Vec<PlantTruth> = decoded(&msgs, "/plant_truth");
+    let last_pose = poses.last().unwrap_or_else(|| panic!("no poses{ctx}"));
+    assert!(poses.len() > 200, "{} poses{ctx}", poses.len());
+    // Vision published nothing after the sender stopped (receive ≤ a poll late).
+    assert!(
+        last_pose.receive_ns < silent_ns + 200_000_000,
+        "pose received {} ms after the sender stopped{ctx}",
+        (last_pose.receive_ns as f64 - silent_ns as f64) * 1e-6
+    );
+    let t_end = truth.last().unwrap().header.stamp_ns;
+    assert!(
+        t_end > last_pose.receive_ns + 7_000_000_000,
+        "the flight went on ≥ 7 s after the last pose{ctx}"
+    );
+    let at = |t: u64| {
+        truth
+            .iter()
+            .min_by_key(|x| x.header.stamp_ns.abs_diff(t))
+            .unwrap()
+    };
+    // Airborne, near the setpoint (z = 1 m, ground at 3 m) when vision went silent.
+    let t_lost = at(last_pose.receive_ns);
+    assert_eq!(t_lost.ground_contact, 0, "{t_lost:?}{ctx}");
+    assert!(
+        t_lost.position_m[2] < 2.0,
+        "not airborne at the silence: {t_lost:?}{ctx}"
+    );
+
+    // Events: HOLD, then LAND requested by guidance, then landed and disarmed.
+    let events: Vec<LogEvent> = decoded(&msgs, "/event");
+    let find = |process: u32, text: &str| {
+        events
+            .iter()
+            .find(|e| e.process == process && e.text.contains(text))
+            .unwrap_or_else(|| panic!("no {text:?} event of process {process}: {events:#?}{ctx}"))
+    };
+    let hold = find(process_id::GUIDANCE, "failsafe HOLD: vision lost");
+    let expired = find(process_id::GUIDANCE, "failsafe LAND: vision hold expired");
+    let land = find(process_id::ATTITUDE, "failsafe LAND: requested by guidance");
+    let disarmed = find(
+        process_id::ATTITUDE,
+        "failsafe: ground contact while landing, disarmed",
+    );
+    for e in [hold, expired, land, disarmed] {
+        assert_eq!(e.kind, "failsafe", "{e:?}");
+    }
+    let ms = |a: u64, b: u64| (b as f64 - a as f64) * 1e-6;
+    // Guidance waited its vision timeout (250 ms) after the last pose, then
+    // its hold time (1000 ms) after the loss.
+    let d_hold = ms(last_pose.receive_ns, hold.stamp_ns);
+    assert!(
+        (240.0..3000.0).contains(&d_hold),
+        "HOLD {d_hold} ms after the last pose{ctx}"
+    );
+    let d_exp = ms(hold.stamp_ns, expired.stamp_ns);
+    assert!(
+        (990.0..4000.0).contains(&d_exp),
+        "LAND {d_exp} ms after HOLD{ctx}"
+    );
+    assert!(land.stamp_ns >= expired.stamp_ns && disarmed.stamp_ns > land.stamp_ns);
+    assert!(
+        !events
+            .iter()
+            .any(|e| e.text.contains("vision restored") || e.text.contains("setpoint stale")),
+        "no recovery, and attitude landed on guidance's request (not its own setpoint timeout): {events:#?}"
+    );
+    // The same chain in the guidance setpoints and the actuator commands.
+    let sp: Vec<AttitudeSetpoint> = decoded(&msgs, "/attitude_setpoint");
+    let sp_modes = collapsed(sp.iter().map(|s| s.mode));
+    let pos = |v: &[u32], m: u32| v.iter().position(|x| *x == m);
+    let (n, f, l) = (
+        pos(&sp_modes, mode::NORMAL),
+        pos(&sp_modes, mode::FAILSAFE),
+        pos(&sp_modes, mode::STOPPING),
+    );
+    assert!(
+        n.is_some() && f > n && l > f,
+        "guidance setpoints NORMAL → FAILSAFE (hold) → STOPPING (LAND): {sp_modes:?}"
+    );
+    let cmd: Vec<ActuatorCommand> = decoded(&msgs, "/actuator_command");
+    let cmd_modes = collapsed(cmd.iter().map(|c| c.mode));
+    let fs = cmd_modes.iter().rposition(|m| *m == mode::FAILSAFE);
+    assert!(
+        fs.is_some() && cmd_modes.last() == Some(&mode::DISARMED),
+        "commands end FAILSAFE (landing) → DISARMED: {cmd_modes:?}"
+    );
+    assert_eq!(cmd.last().unwrap().armed, 0);
+    // On the ground, disarmed.
+    let fin = truth.last().unwrap();
+    assert_eq!(fin.ground_contact, 1, "not landed: {fin:?}{ctx}");
+    assert!(fin.position_m[2] > 2.9, "{fin:?}");
+    assert_eq!(fin.armed, 0, "{fin:?}");
+    let touchdown = truth.iter().find(|t| t.ground_contact == 1).unwrap();
+    assert!(touchdown.header.stamp_ns > land.stamp_ns, "{touchdown:?}");
+    eprintln!(
+        "last pose → HOLD {d_hold:.0} ms, HOLD → LAND {d_exp:.0} ms, LAND → touchdown {:.0} ms, → disarmed {:.0} ms; final z {:.3} m",
+        ms(land.stamp_ns, touchdown.header.stamp_ns),
+        ms(land.stamp_ns, disarmed.stamp_ns),
+        fin.position_m[2]
+    );
+
+    // Vision's status showed the gap: NORMAL at ~100 Hz before, then FAILSAFE,
+    // "no pose for <n> ms", and a falling achieved rate.
+    let st: Vec<ProcessStatus> = decoded(&msgs, "/status");
+    let vision: Vec<&ProcessStatus> = st
+        .iter()
+        .filter(|s| s.process == process_id::VISION)
+        .collect();
+    let before = vision
+        .iter()
+        .rev()
+        .find(|s| s.header.stamp_ns < last_pose.receive_ns)
+        .unwrap();
+    assert_eq!(before.mode, mode::NORMAL, "{before:?}");
+    assert!(before.achieved_rate_hz > 50.0, "{before:?}");
+    let after: Vec<&&ProcessStatus> = vision
+        .iter()
+        .filter(|s| s.header.stamp_ns > last_pose.receive_ns + 2_000_000_000)
+        .collect();
+    // (The last status, at shutdown, says STOPPING.)
+    assert!(
+        after.iter().filter(|s| s.mode == mode::FAILSAFE).count() >= 5,
+        "vision not FAILSAFE in the silence: {:?}",
+        after.iter().map(|s| s.mode).collect::<Vec<_>>()
+    );
+    for s in &after {
+        assert!(
+            s.mode == mode::FAILSAFE || s.mode == mode::STOPPING,
+            "{} {s:?}",
+            s.last_error()
+        );
+        assert!(s.achieved_rate_hz < 5.0, "{} {s:?}", s.last_error());
+    }
+    let gap_ms = |t: &str| -> Option<u64> {
+        let rest = t.strip_prefix("no pose for ")?;
+        rest.split(' ').next()?.parse().ok()
+    };
+    let gap = after
+        .iter()
+        .filter_map(|s| gap_ms(s.last_error()))
+        .max()
+        .unwrap_or_else(|| {
+            panic!(
+                "no \"no pose for\" in vision's status: {:?}",
+                after.iter().map(|s| s.last_error()).collect::<Vec<_>>()
+            )
+        });
+    assert!(gap >= 2000, "gap {gap} ms");
+    assert!(
+        events
+            .iter()
+            .any(|e| e.process == process_id::VISION && e.text.starts_with("no pose for ")),
+        "vision's gap is a flight-log event: {events:#?}"
+    );
+    // The launcher's reliability summary tallies the activations.
+    let tally = |name: &str| -> u64 {
+        let line = stdout
+            .lines()
+            .find(|l| l.trim_start().starts_with(name) && l.contains("failsafe events"))
+            .unwrap_or_else(|| panic!("no {name} line in the reliability summary{ctx}"));
+        let i = line.find("failsafe events ").unwrap() + "failsafe events ".len();
+        line[i..]
+            .chars()
+            .take_while(char::is_ascii_digit)
+            .collect::<String>()
+            .parse()
+            .unwrap()
+    };
+    assert!(tally("guidance") >= 2, "HOLD and LAND{ctx}");
+    assert!(tally("attitude") >= 2, "landing and disarm{ctx}");
+    assert!(
+        stdout.contains("event: guidance: failsafe HOLD: vision lost"),
+        "{ctx}"
+    );
+    assert_nothing_left(&out, &inst);
+}
+
+/// A companion computer with its own clock (CLOCK_MONOTONIC + `--offset-ns`)
+/// doing MAVLink TIMESYNC as PX4/ArduPilot peers do: it asks Kestrel
+/// (`TIMESYNC{tc1: 0, ts1: its clock}`) until Kestrel asks back, answers
+/// every request at once (`TIMESYNC{tc1: its clock, ts1: echoed}`, from a
+/// select loop, so an answer waits for no pose), waits 100 ms, then streams
+/// `--count` ATT_POS_MOCAP (NED, at the fixed position `--x/--y/--z`, level)
+/// at `--rate` Hz, each stamped with its capture time on its own clock:
+/// `time_usec = (monotonic − latency + offset) / 1000` with `--latency-ms` of
+/// simulated camera pipeline. Prints one JSON line: requests answered and
+/// Kestrel's answers to ours as `[our send, Kestrel's tc1, our receive]`
+/// (CLOCK_MONOTONIC ns).
+const TIMESYNC_PEER_PY: &str = r#"
+import argparse, json, os, select, socket, sys, time
+os.environ["MAVLINK20"] = "1"
+from pymavlink.dialects.v20 import common as mavlink2
+
+ap = argparse.ArgumentParser()
+ap.add_argument("--port", type=int, required=True)
+ap.add_argument("--rate", type=float, default=100.0)
+ap.add_argument("--count", type=int, default=400)
+ap.add_argument("--offset-ns", type=int, required=True)
+ap.add_argument("--latency-ms", type=float, default=30.0)
+ap.add_argument("--x", type=float, default=0.0)
+ap.add_argument("--y", type=float, default=0.0)
+ap.add_argument("--z", type=float, default=1.0)
+a = ap.parse_args()
+sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+sock.bind(("127.0.0.1", 0))
+dst = ("127.0.0.1", a.port)
+mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=197)
+state = {"answered": 0, "kestrel_answers": [], "answer_delay_ns": []}
+
+def clock():
+    return time.monotonic_ns() + a.offset_ns
+
+def send(msg):
+    sock.sendto(msg.pack(mav), dst)
+
+def serve(timeout_s):
+    ready, _, _ = select.select([sock], [], [], max(timeout_s, 0.0))
+    while ready:
+        data = sock.recv(4096)
+        t_rx = time.monotonic_ns()
+        for m in mav.parse_buffer(data) or []:
+            if m.get_type() != "TIMESYNC":
+                continue
+            if m.tc1 == 0:
+                send(mav.timesync_encode(clock(), m.ts1))
+                state["answered"] += 1
+                state["answer_delay_ns"].append(time.monotonic_ns() - t_rx)
+            else:
+                state["kestrel_answers"].append([m.ts1 - a.offset_ns, m.tc1, t_rx])
+        ready, _, _ = select.select([sock], [], [], 0.0)
+
+deadline = time.monotonic() + 20.0
+while state["answered"] == 0:
+    if time.monotonic() > deadline:
+        sys.exit("Kestrel never sent a TIMESYNC request")
+    send(mav.timesync_encode(0, clock()))
+    serve(0.02)
+end = time.monotonic() + 0.1
+while time.monotonic() < end:
+    serve(end - time.monotonic())
+
+period_ns = int(round(1e9 / a.rate))
+lat_ns = int(round(a.latency_ms * 1e6))
+start = time.monotonic_ns()
+for k in range(a.count):
+    due = start + k * period_ns
+    while True:
+        now = time.monotonic_ns()
+        if now >= due:
+            break
+        serve((due - now) * 1e-9)
+    t_us = (time.monotonic_ns() - lat_ns + a.offset_ns) // 1000
+    send(mav.att_pos_mocap_encode(t_us, [1.0, 0.0, 0.0, 0.0], a.x, a.y, a.z))
+serve(0.0)
+d = sorted(state["answer_delay_ns"])
+print(json.dumps({"sent": a.count, "answered": state["answered"],
+                  "answer_delay_max_ns": d[-1] if d else None,
+                  "kestrel_answers": state["kestrel_answers"]}))
+"#;
+
+/// (g) `time_source = "timesync"` through the stack: a pymavlink companion
+/// computer whose clock runs 7777.777777 s ahead of this machine's runs
+/// TIMESYNC with the vision process and streams poses stamped with their
+/// capture time (30 ms before sending) on its own clock. Kestrel answers the
+/// peer's requests with its CLOCK_MONOTONIC; every logged pose's capture time
+/// is the true capture time on the local clock within 3 ms (the latency rule,
+/// receive − 2 ms, would be ~28 ms late), except at most a prefix timed by the
+/// latency rule before the first TIMESYNC answer was used.
+#[test]
+fn timesync_poses_carry_the_senders_capture_times_on_the_local_clock() {
+    if !pymavlink() {
+        return;
+    }
+    let _g = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let section = format!(
+        "{}time_source = \"timesync\"\n",
+        mavlink_section(port, "ned")
+    );
+    let cfg = config(tmp.path(), &section);
+    let out = tmp.path().join("run");
+    let inst = instance("mav_g");
+    let fly = fly_cmd(&cfg, &out, &inst, &["--duration-s", "6"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let script = tmp.path().join("timesync_peer.py");
+    std::fs::write(&script, TIMESYNC_PEER_PY).unwrap();
+    let offset_ns: u64 = 7_777_777_777_000;
+    let capture_latency_ns: u64 = 30_000_000;
+    let count = 400;
+    wait_listening(port);
+    // The pose sits on sitl's setpoint (0, 0, 1): guidance asks for a hover.
+    let o = Command::new("python3")
+        .arg(&script)
+        .args(["--port", &port.to_string(), "--rate", "100"])
+        .args(["--count", &count.to_string()])
+        .args(["--offset-ns", &offset_ns.to_string(), "--latency-ms", "30"])
+        .output()
+        .unwrap();
+    let peer_err = String::from_utf8_lossy(&o.stderr).to_string();
+    assert!(o.status.success(), "timesync peer: {peer_err}");
+    let peer: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&o.stdout).trim()).unwrap();
+    let f = fly.wait_with_output().unwrap();
+    assert_ok(&f, "kestrel fly (mavlink source, timesync)");
+    let stdout = String::from_utf8_lossy(&f.stdout).to_string();
+    let answered = peer["answered"].as_u64().unwrap();
+    assert!(
+        answered >= 3,
+        "Kestrel requested TIMESYNC about once a second: {answered} requests answered\n{peer}"
+    );
+    // Kestrel answers the peer's requests with its own monotonic clock.
+    let answers = peer["kestrel_answers"].as_array().unwrap();
+    assert!(!answers.is_empty(), "{peer}");
+    for a in answers {
+        let [sent, tc1, recv] = [0, 1, 2].map(|i| a[i].as_u64().unwrap());
+        assert!(
+            sent <= tc1 && tc1 <= recv,
+            "Kestrel's tc1 {tc1} outside [{sent}, {recv}]: not this machine's CLOCK_MONOTONIC"
+        );
+    }
+
+    let msgs = messages(&out);
+    let poses: Vec<PoseSample> = decoded(&msgs, "/pose");
+    assert!(
+        poses.len() >= count * 9 / 10,
+        "only {} of {count} poses logged\n{peer}\n{stdout}",
+        poses.len()
+    );
+    let mut timesync_err_ns: Vec<i64> = Vec::new();
+    let mut fallback = 0usize;
+    for (i, p) in poses.iter().enumerate() {
+        // The sender's stamp (µs on its clock) back on the local clock: the
+        // true capture time, to < 1 µs.
+        let truth = p.header.source_stamp_ns - offset_ns;
+        let err = p.header.stamp_ns as i64 - truth as i64;
+        if err.abs() <= 3_000_000 {
+            timesync_err_ns.push(err);
+            // Captured 30 ms before sending, received after sending.
+            assert!(
+                p.receive_ns - p.header.stamp_ns >= capture_latency_ns - 3_000_000,
+                "pose {i}: receive − capture {} ns{peer}",
+                p.receive_ns - p.header.stamp_ns
+            );
+        } else if p.receive_ns - p.header.stamp_ns == 2_000_000 && timesync_err_ns.is_empty() {
+            fallback += 1; // before the first TIMESYNC answer: latency rule
+        } else {
+            panic!(
+                "pose {i}: capture {} ns off the sender's capture time (receive − capture {} ns, {} poses timed by TIMESYNC before)\n{peer}",
+                err,
+                p.receive_ns as i64 - p.header.stamp_ns as i64,
+                timesync_err_ns.len()
+            );
+        }
+    }
+    assert!(
+        timesync_err_ns.len() * 3 >= poses.len() * 2,
+        "{} of {} poses timed by TIMESYNC ({fallback} by the latency rule)\n{peer}",
+        timesync_err_ns.len(),
+        poses.len()
+    );
+    let mut abs: Vec<i64> = timesync_err_ns.iter().map(|e| e.abs()).collect();
+    abs.sort_unstable();
+    eprintln!(
+        "timesync: {} poses, {fallback} latency-rule poses first; |capture error| median {:.3} ms, max {:.3} ms; peer answer delay max {} ns",
+        timesync_err_ns.len(),
+        abs[abs.len() / 2] as f64 * 1e-6,
+        abs[abs.len() - 1] as f64 * 1e-6,
+        peer["answer_delay_max_ns"]
+    );
 }
