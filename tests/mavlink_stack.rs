@@ -889,7 +889,7 @@ fn timesync_poses_carry_the_senders_capture_times_on_the_local_clock() {
     let tmp = tempfile::tempdir().unwrap();
     let port = free_port();
     let section = format!(
-        "{}time_source = \"timesync\"\n",
+        "{}time_source = \"timesync\"\ntimesync_period_ms = 250\n",
         mavlink_section(port, "ned")
     );
     let cfg = config(tmp.path(), &section);
@@ -922,9 +922,10 @@ fn timesync_poses_carry_the_senders_capture_times_on_the_local_clock() {
     assert_ok(&f, "kestrel fly (mavlink source, timesync)");
     let stdout = String::from_utf8_lossy(&f.stdout).to_string();
     let answered = peer["answered"].as_u64().unwrap();
+    // 400 poses at 100 Hz = 4 s of link at one request per 250 ms.
     assert!(
-        answered >= 3,
-        "Kestrel requested TIMESYNC about once a second: {answered} requests answered\n{peer}"
+        answered >= 10,
+        "Kestrel requested TIMESYNC every 250 ms (timesync_period_ms): {answered} requests answered\n{peer}"
     );
     // Kestrel answers the peer's requests with its own monotonic clock.
     let answers = peer["kestrel_answers"].as_array().unwrap();

@@ -89,12 +89,27 @@ pub struct VisionMavlinkSection {
     /// Poses faster than this are dropped (flood guard), Hz, in (0, 10000]. Default 1000.
     #[serde(default = "d_max_rate_hz")]
     pub max_rate_hz: f64,
+    /// With `time_source = "timesync"`: how often a TIMESYNC request is sent
+    /// to the pose sender, ms, in [10, 60000]. Default 1000.
+    #[serde(default = "d_timesync_period_ms")]
+    pub timesync_period_ms: f64,
+    /// With `time_source = "timesync"`: TIMESYNC answers with a longer round
+    /// trip are ignored (the offset estimate assumes a symmetric path), ms,
+    /// in (0, 1000]. Default 100.
+    #[serde(default = "d_timesync_max_rtt_ms")]
+    pub timesync_max_rtt_ms: f64,
     /// MAVLink 2 signing key file (32 raw bytes or 64 hex digits, mode 0600):
     /// only validly signed frames are accepted. Default: no signing.
     #[serde(default)]
     pub signing_key_file: Option<PathBuf>,
 }
 
+fn d_timesync_period_ms() -> f64 {
+    1000.0
+}
+fn d_timesync_max_rtt_ms() -> f64 {
+    100.0
+}
 fn d_pose_bind() -> String {
     "127.0.0.1:14540".into()
 }
@@ -116,6 +131,8 @@ impl Default for VisionMavlinkSection {
             latency_ms: 0.0,
             max_age_ms: d_max_age_ms(),
             max_rate_hz: d_max_rate_hz(),
+            timesync_period_ms: d_timesync_period_ms(),
+            timesync_max_rtt_ms: d_timesync_max_rtt_ms(),
             signing_key_file: None,
         }
     }
@@ -287,6 +304,20 @@ impl StackConfig {
             0.0,
             false,
             10_000.0,
+        )?;
+        in_range(
+            "vision.mavlink.timesync_period_ms",
+            m.timesync_period_ms,
+            10.0,
+            true,
+            60_000.0,
+        )?;
+        in_range(
+            "vision.mavlink.timesync_max_rtt_ms",
+            m.timesync_max_rtt_ms,
+            0.0,
+            false,
+            1000.0,
         )?;
         if m.latency_ms >= m.max_age_ms {
             return Err(FieldError::num(
@@ -465,6 +496,14 @@ mod tests {
             (
                 "[vision.mavlink]\nlatency_ms = 600\nmax_age_ms = 500\n",
                 "vision.mavlink.latency_ms",
+            ),
+            (
+                "[vision.mavlink]\ntimesync_period_ms = 5\n",
+                "vision.mavlink.timesync_period_ms",
+            ),
+            (
+                "[vision.mavlink]\ntimesync_max_rtt_ms = 0\n",
+                "vision.mavlink.timesync_max_rtt_ms",
             ),
             (
                 "[vision.mavlink]\nallowed_system_ids = [0]\n",

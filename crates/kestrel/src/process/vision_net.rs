@@ -75,6 +75,8 @@ pub fn ingest_config(cfg: &StackConfig) -> anyhow::Result<PoseIngestConfig> {
     c.latency_ms = m.latency_ms;
     c.max_age_ms = m.max_age_ms;
     c.max_rate_hz = m.max_rate_hz;
+    c.timesync_period_ms = m.timesync_period_ms;
+    c.timesync_max_rtt_ms = m.timesync_max_rtt_ms;
     if let Some(path) = &m.signing_key_file {
         c.signing_key = Some(
             SigningKey::from_file(path)
