@@ -760,11 +760,27 @@ impl PoseIngest {
 
     /// Like [`PoseIngest::poll`] but hands every accepted pose, oldest first,
     /// to `sink`. Returns the number of datagrams read.
-    pub fn poll_each(&mut self, now_ns: u64, mut sink: impl FnMut(PoseSample)) -> usize {
+    pub fn poll_each(&mut self, now_ns: u64, sink: impl FnMut(PoseSample)) -> usize {
+        self.poll_each_clocked(|| now_ns, sink)
+    }
+
+    /// Like [`PoseIngest::poll_each`], but every datagram is stamped with
+    /// `clock()` (local monotonic time, ns) read right after it was received,
+    /// so receive times and the `tc1` of TIMESYNC answers are not earlier
+    /// than the packet's arrival when the process was delayed within a poll.
+    pub fn poll_each_clocked(
+        &mut self,
+        mut clock: impl FnMut() -> u64,
+        mut sink: impl FnMut(PoseSample),
+    ) -> usize {
+        let mut now_ns = clock();
         let mut read = 0;
         while read < self.config.max_datagrams_per_poll {
             let (len, from) = match self.socket.recv_from(&mut self.rx) {
-                Ok(v) => v,
+                Ok(v) => {
+                    now_ns = clock().max(now_ns);
+                    v
+                }
                 Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
                 Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
                 Err(_) => {

@@ -128,7 +128,7 @@ pub fn run_mavlink(ctx: &mut Ctx) -> anyhow::Result<()> {
         }
         let now = now_ns();
         let st = &mut ctx.status;
-        ingest.poll_each(now, |p| {
+        ingest.poll_each_clocked(now_ns, |p| {
             if let Err(e) = pose.publish(&p) {
                 publish_error = Some(e);
                 return;
