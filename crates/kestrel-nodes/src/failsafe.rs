@@ -95,6 +95,9 @@ pub enum FailsafeEvent {
     /// Attitude: touchdown during the operator LAND descent (ground contact or
     /// guidance's land detector) → disarmed.
     TouchdownDisarmed,
+    /// io: the backend reported a fault ([`crate::io::IoBackend::fault`]); a
+    /// fatal one disarms the motors and ends the flight.
+    Backend(crate::io::BackendFault),
 }
 
 impl FailsafeEvent {
@@ -112,7 +115,7 @@ impl FailsafeEvent {
             | ImuRejected
             | ImuRestored
             | TouchdownDisarmed => process_id::ATTITUDE,
-            CommandStale { .. } | CommandRestored => process_id::IO,
+            CommandStale { .. } | CommandRestored | Backend(_) => process_id::IO,
             VisionLost { .. }
             | VisionHoldExpired
             | VisionRestored
@@ -135,7 +138,7 @@ impl FailsafeEvent {
                 | CommandStale { .. }
                 | VisionLost { .. }
                 | VisionHoldExpired
-        )
+        ) || matches!(self, Backend(b) if b.fatal)
     }
 }
 
@@ -188,6 +191,7 @@ impl fmt::Display for FailsafeEvent {
                 f.write_str("LAND: touchdown detected (low thrust, no vertical motion)")
             }
             TouchdownDisarmed => f.write_str("LAND: touchdown, disarmed"),
+            Backend(b) => fmt::Display::fmt(b, f),
         }
     }
 }

@@ -483,6 +483,13 @@ pub trait Node {
     fn finished(&self) -> bool {
         false
     }
+
+    /// The node cannot go on (io: a fatal backend fault; the motors were
+    /// given the disarmed output). Drivers end the run with an error.
+    /// Default: `false`.
+    fn fatal(&self) -> bool {
+        false
+    }
 }
 
 impl<N: Node + ?Sized> Node for &mut N {
@@ -509,5 +516,8 @@ impl<N: Node + ?Sized> Node for &mut N {
     }
     fn finished(&self) -> bool {
         (**self).finished()
+    }
+    fn fatal(&self) -> bool {
+        (**self).fatal()
     }
 }

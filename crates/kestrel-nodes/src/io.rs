@@ -7,11 +7,90 @@ use kestrel_plant::{
     specific_force_mps2,
 };
 
-/// The io node's backend: the simulated plant ([`IoSim`]) now, hardware later.
+/// Who keeps the io node's time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IoClock {
+    /// The driver paces plant ticks of `step_ns`: on absolute deadlines in
+    /// realtime, as fast as the stack answers in lockstep, back to back
+    /// in-process. The simulated plant ([`IoSim`]).
+    Driver,
+    /// The world outside keeps time: [`IoBackend::step`] returns once the
+    /// next sensor sample has arrived (an external simulator that advances
+    /// one step per actuator message, or a device's data-ready), and
+    /// [`IoBackend::time_ns`] is the world's clock (e.g. HIL_SENSOR
+    /// `time_usec`). The driver must not pace on its own deadlines.
+    External,
+}
+
+/// What went wrong in an io backend ([`BackendFault::kind`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BackendFaultKind {
+    /// The link or device is gone (connection closed, device removed).
+    Lost,
+    /// A sensor sample was rejected (non-finite or outside physical range);
+    /// it was not published.
+    SensorRejected,
+    /// No sensor sample for `gap_ms` of the backend's time.
+    SensorGap {
+        /// Gap, ms.
+        gap_ms: u32,
+    },
+    /// The world's clock went backwards; the sample was not published.
+    TimeBackwards,
+    /// The same world step arrived twice; the duplicate was not published.
+    DuplicateStep,
+    /// A device refused a read or write (errno).
+    Device {
+        /// The OS error number.
+        errno: i32,
+    },
+}
+
+/// A fault an io backend reports through [`IoBackend::fault`]. io logs it as
+/// [`crate::failsafe::FailsafeEvent::Backend`]; a `fatal` one makes io apply
+/// the disarmed output and end the flight (the node is
+/// [`crate::graph::Node::finished`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BackendFault {
+    /// What went wrong.
+    pub kind: BackendFaultKind,
+    /// `true` when the flight cannot go on (motors to safe, flight ends).
+    pub fatal: bool,
+}
+
+impl std::fmt::Display for BackendFault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let what = if self.fatal {
+            "failsafe DISARM: io backend"
+        } else {
+            "io backend"
+        };
+        match self.kind {
+            BackendFaultKind::Lost => write!(f, "{what}: link or device lost"),
+            BackendFaultKind::SensorRejected => {
+                write!(
+                    f,
+                    "{what}: sensor sample rejected (non-finite or out of range)"
+                )
+            }
+            BackendFaultKind::SensorGap { gap_ms } => {
+                write!(f, "{what}: no sensor sample for {gap_ms} ms")
+            }
+            BackendFaultKind::TimeBackwards => write!(f, "{what}: sensor time went backwards"),
+            BackendFaultKind::DuplicateStep => write!(f, "{what}: duplicated step dropped"),
+            BackendFaultKind::Device { errno } => {
+                write!(f, "{what}: device error (errno {errno})")
+            }
+        }
+    }
+}
+
+/// The io node's backend: the simulated plant ([`IoSim`]), an external
+/// simulator or hardware.
 ///
 /// Per plant tick `k` the scheduler calls, in this order: [`IoBackend::sense`]
-/// exactly once, then [`IoBackend::apply`] for a new command (if any), then
-/// [`IoBackend::step`].
+/// exactly once, [`IoBackend::fault`] until it returns `None`, then
+/// [`IoBackend::apply`] for a new command (if any), then [`IoBackend::step`].
 pub trait IoBackend {
     /// Sensors at the current tick: the true state (every tick) and the IMU
     /// sample whose latency has elapsed at this tick (if any).
@@ -22,8 +101,18 @@ pub trait IoBackend {
     fn step(&mut self);
     /// Current plant tick `k` (0 at start).
     fn tick(&self) -> u64;
-    /// Current time `k · step_ns`, ns.
+    /// Current time `k · step_ns`, ns (the world's clock for
+    /// [`IoClock::External`]).
     fn time_ns(&self) -> u64;
+    /// Who paces the ticks. Default: the driver.
+    fn clock(&self) -> IoClock {
+        IoClock::Driver
+    }
+    /// The next fault since the last call (a backend queues them without
+    /// allocating). Default: never.
+    fn fault(&mut self) -> Option<BackendFault> {
+        None
+    }
 }
 
 /// Simulated io backend: the rigid-body plant (9) with its actuator model and

@@ -36,7 +36,7 @@ pub mod vision;
 
 pub use attitude::AttitudeNode;
 pub use guidance::GuidanceNode;
-pub use io::{IoBackend, IoSim};
+pub use io::{BackendFault, BackendFaultKind, IoBackend, IoClock, IoSim};
 pub use record::{AlignedRecorder, Epoch, Summary, TrajectoryRecorder};
 pub use sim::{SimError, SimObserver, SimResult, TickEvents};
 pub use vision::{PoseSource, VisionSim};

@@ -20,6 +20,9 @@ pub struct IoTask<B> {
     step_ns: u64,
     safe_output_ticks: u64,
     armed: bool,
+    /// A fatal backend fault ended the flight: motors disarmed for good.
+    backend_lost: bool,
+    backend_events: crate::failsafe::EventQueue,
 }
 
 const IO_INPUTS: &[InputDecl] = &[InputDecl {
@@ -37,6 +40,8 @@ impl<B: IoBackend> IoTask<B> {
             step_ns: cfg.step_ns(),
             safe_output_ticks: 0,
             armed: false,
+            backend_lost: false,
+            backend_events: crate::failsafe::EventQueue::default(),
         }
     }
 
@@ -87,6 +92,17 @@ impl<B: IoBackend> Node for IoTask<B> {
                     out.imu.push(s);
                 }
                 out.truth.push(truth);
+                while let Some(fault) = self.backend.fault() {
+                    self.backend_events
+                        .push(t_ns, crate::failsafe::FailsafeEvent::Backend(fault));
+                    self.backend_lost |= fault.fatal;
+                }
+            }
+            Phase::Act if self.backend_lost => {
+                self.backend
+                    .apply(&kestrel_bus::msg::ActuatorCommand::default());
+                self.armed = false;
+                self.backend.step();
             }
             Phase::Act => {
                 let cmds = inbox.command.as_slice();
@@ -113,20 +129,27 @@ impl<B: IoBackend> Node for IoTask<B> {
     }
 
     fn pop_event(&mut self) -> Option<TimedEvent> {
-        self.watchdog.pop_event()
+        self.backend_events
+            .pop()
+            .or_else(|| self.watchdog.pop_event())
     }
 
     /// Unsupervised, io is done once the motors are disarmed (the newest
-    /// command disarmed, or attitude gone and the safe output applied).
+    /// command disarmed, or attitude gone and the safe output applied); with
+    /// a fatal backend fault it is done at once, supervised or not.
     fn finished(&self) -> bool {
-        !self.armed || self.watchdog.is_stale()
+        self.backend_lost || !self.armed || self.watchdog.is_stale()
+    }
+
+    fn fatal(&self) -> bool {
+        self.backend_lost
     }
 
     fn status(&self) -> NodeStatus {
         NodeStatus {
             mode: Some(self.watchdog.bus_mode()),
             rejected: 0,
-            failsafe_events: self.watchdog.failsafe_events(),
+            failsafe_events: self.watchdog.failsafe_events() + self.backend_events.activations(),
         }
     }
 }

@@ -99,3 +99,96 @@ fn nodes_in_the_wrong_slot_are_refused() {
     );
     assert!(Graph::new(&mut io, &mut v, &mut g, &mut a).is_err());
 }
+
+/// A backend that reports a fatal fault at tick `bad` and records every
+/// command it is given.
+struct Failing {
+    tick: u64,
+    bad: u64,
+    pending: Option<kestrel_nodes::BackendFault>,
+    applied: Vec<(u64, u32)>,
+}
+
+impl IoBackend for Failing {
+    fn sense(&mut self) -> (PlantTruth, Option<ImuSample>) {
+        if self.tick == self.bad {
+            self.pending = Some(kestrel_nodes::BackendFault {
+                kind: kestrel_nodes::BackendFaultKind::Lost,
+                fatal: true,
+            });
+        }
+        let t = PlantTruth {
+            quaternion_wxyz: [1.0, 0.0, 0.0, 0.0],
+            ..PlantTruth::default()
+        };
+        (t, None)
+    }
+    fn apply(&mut self, cmd: &ActuatorCommand) {
+        self.applied.push((self.tick, cmd.armed));
+    }
+    fn step(&mut self) {
+        self.tick += 1;
+    }
+    fn tick(&self) -> u64 {
+        self.tick
+    }
+    fn time_ns(&self) -> u64 {
+        self.tick * 1_000_000
+    }
+    fn fault(&mut self) -> Option<kestrel_nodes::BackendFault> {
+        self.pending.take()
+    }
+}
+
+#[test]
+fn a_fatal_backend_fault_disarms_for_good_and_is_reported_once() {
+    let cfg = kestrel_config::load(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../config/paper.toml"
+    ))
+    .unwrap();
+    let backend = Failing {
+        tick: 0,
+        bad: 3,
+        pending: None,
+        applied: Vec::new(),
+    };
+    let mut io = IoTask::new(backend, &cfg);
+    let armed = ActuatorCommand {
+        armed: 1,
+        ..ActuatorCommand::default()
+    };
+    let mut events = Vec::new();
+    for k in 0..6u64 {
+        let t = k * 1_000_000;
+        let mut inbox = Mailbox::default();
+        let mut out = Mailbox::default();
+        io.step(Phase::Sense, t, &inbox, &mut out);
+        while let Some(e) = io.pop_event() {
+            events.push(e);
+        }
+        inbox.command.push(armed);
+        io.step(Phase::Act, t, &inbox, &mut out);
+        assert_eq!(io.fatal(), k >= 3, "tick {k}");
+    }
+    assert_eq!(events.len(), 1, "{events:?}");
+    assert_eq!(events[0].t_ns, 3_000_000);
+    assert!(events[0].event.is_activation());
+    assert!(
+        events[0].event.to_string().contains("DISARM"),
+        "{}",
+        events[0].event
+    );
+    assert!(io.finished());
+    // Armed commands pass before the fault; from tick 3 on only the
+    // disarmed output reaches the backend, whatever attitude sends.
+    let applied = &io.backend().applied;
+    assert!(applied.iter().filter(|(k, _)| *k < 3).all(|(_, a)| *a == 1));
+    assert!(
+        applied
+            .iter()
+            .filter(|(k, _)| *k >= 3)
+            .all(|(_, a)| *a == 0)
+    );
+    assert_eq!(applied.iter().filter(|(k, _)| *k >= 3).count(), 3);
+}

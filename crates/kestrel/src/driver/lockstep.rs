@@ -353,6 +353,11 @@ pub fn run_owner<N: Node + ?Sized, O: Observer>(
             obs.on_event(now, &ev, node.status());
         }
         obs.counters(ports.lost(Port::Command), 0);
+        if node.fatal() {
+            bail!(super::BackendFailed {
+                t_s: t as f64 * 1e-9
+            });
+        }
     }
     // The final state: PlantTruth of tick N only.
     inbox.clear();

@@ -46,6 +46,18 @@ impl Env<'_> {
     }
 }
 
+/// The io backend reported a fatal fault (link or device lost): io applied
+/// the disarmed output and the flight ended. The fault itself is in the
+/// event log (`FailsafeEvent::Backend`).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error(
+    "the io backend failed at t = {t_s:.3} s (see the flight's events): motors disarmed, flight ended"
+)]
+pub struct BackendFailed {
+    /// Stack time of the tick that saw it, s.
+    pub t_s: f64,
+}
+
 /// The process ended because its supervisor (the launcher) died: the node
 /// brought the vehicle to a safe end first (realtime: LAND, touchdown,
 /// disarm) and the process cleaned up. Exit code [`crate::EXIT_SUPERVISOR_LOST`].

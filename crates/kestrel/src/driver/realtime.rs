@@ -221,6 +221,11 @@ pub fn run_owner<B: IoBackend, S: IoBackend, O: Observer>(
             while let Some(ev) = io.pop_event() {
                 obs.on_event(now, &ev, io.status());
             }
+            if io.fatal() {
+                bail!(super::BackendFailed {
+                    t_s: t as f64 * 1e-9
+                });
+            }
             k += 1;
         }
         obs.counters(
