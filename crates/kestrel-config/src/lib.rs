@@ -23,6 +23,7 @@ mod build;
 pub mod error;
 pub mod estimator;
 pub mod failsafe;
+pub mod io;
 pub mod links;
 pub mod recorder;
 pub mod restart;
@@ -34,6 +35,7 @@ use std::path::Path;
 pub use error::{ConfigError, FieldError};
 pub use estimator::{EstimatorSection, InitialAlignment, MagModeSetting};
 pub use failsafe::{FailsafeSection, GeofenceSection, PoseGateSection, SafeOutput};
+pub use io::{IoBackendKind, IoSection};
 pub use links::{
     PoseFrameSetting, PoseTimeSetting, TelemetrySection, VisionMavlinkSection, VisionReplaySection,
     VisionSection, VisionSource,
@@ -108,6 +110,9 @@ pub struct StackConfig {
     /// `[recorder]`: flight log encoding. Default: protobuf.
     #[serde(default)]
     pub recorder: RecorderSection,
+    /// `[io]`: the io backend (see [`io`]). Default: the simulator.
+    #[serde(default)]
+    pub io: IoSection,
 }
 
 /// `[certify]`: the constants the paper's stability proof (Section 6) leaves free.
