@@ -4,8 +4,12 @@
 //! by side. Config: tests/configs/faults_sitl.toml (ground plane at z = 3 m,
 //! e3 down; 12 s flight). Realtime flights run one at a time (a lock); every
 //! test asserts conditions read from the run folder (flight.mcap, summary),
-//! never timings. The kill moments are set with sleeps, which only choose
-//! *when* a fault happens, not what is asserted.
+//! never timings. The fault moments are chosen on the stack's own clock (a
+//! subscriber of the test's own reads io's `PlantTruth` on the instance's
+//! bus: the fault comes when io has integrated that much flight time), and
+//! each landing gets the flight time the failsafe's own figures need
+//! ([`landing_duration_s`]), so a slow host delays a fault instead of
+//! moving it or cutting the landing short.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod fly_support;
@@ -16,7 +20,6 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Stdio};
 use std::sync::Mutex;
-use std::time::Duration;
 
 static SERIAL: Mutex<()> = Mutex::new(());
 
@@ -65,15 +68,77 @@ fn pid_of(role: &str, inst: &str) -> u32 {
     pid
 }
 
-/// SIGKILL `role` `after_s` seconds after the vehicle is released (the
-/// flight's armed phase is announced in the launcher's stack.log by io's
-/// "armed: the clock starts").
-fn kill_after_release(role: &str, inst: &str, out: &Path, after_s: f64) -> u32 {
+/// The stack's own clock: io's `PlantTruth` of instance `inst`, read by a
+/// subscriber of the test's own (same bus options as the processes of
+/// `tests/configs/faults_sitl.toml`: default root directory, events).
+struct StackClock {
+    truth: kestrel_bus::Subscriber<kestrel_bus::msg::PlantTruth>,
+    _bus: kestrel_bus::Bus,
+    step_hz: f64,
+}
+
+impl StackClock {
+    fn open(inst: &str) -> Self {
+        let cfg = kestrel_config::load(repo().join("tests/configs/faults_sitl.toml")).unwrap();
+        let bus = kestrel_bus::Bus::open(
+            &kestrel_bus::BusOptions::new(inst, "faults-test-clock").with_events(true),
+        )
+        .unwrap();
+        let truth = bus.subscriber().unwrap();
+        Self {
+            truth,
+            _bus: bus,
+            step_hz: cfg.plant.step_hz,
+        }
+    }
+
+    /// Wait until io has integrated `t_s` of flight after the release: a
+    /// `PlantTruth` of tick ≥ t_s · step_hz (its `seq` is tick + 1; on the
+    /// stand io publishes tick 0 only). Guard: 120 s of wall time.
+    fn wait_flight_time(&mut self, t_s: f64) {
+        let tick = (t_s * self.step_hz).round() as u64;
+        let truth = &mut self.truth;
+        wait_for(120.0, &format!("io to reach flight time {t_s} s"), || {
+            let mut reached = false;
+            while let Some(t) = truth.receive().unwrap() {
+                reached |= t.header.seq > tick;
+            }
+            reached
+        });
+    }
+}
+
+/// The flight time a fault at `fault_s` needs for its landing to finish, from
+/// the config's own figures: the detection (`detect_ms`, e.g. the setpoint
+/// timeout, or the vision timeout plus the hold), the descent from the
+/// setpoint to the ground at `failsafe.descent_rate_mps` with 50 % margin,
+/// and 1 s for touchdown and disarm.
+fn landing_duration_s(fault_s: f64, detect_ms: f64) -> f64 {
+    let cfg = kestrel_config::load(repo().join("tests/configs/faults_sitl.toml")).unwrap();
+    let height_m = cfg.plant.ground_z_m.unwrap() - cfg.guidance.setpoint_m[2];
+    assert!(height_m > 0.0, "the setpoint must be above the ground");
+    fault_s + detect_ms * 1e-3 + 1.5 * height_m / cfg.failsafe.descent_rate_mps + 1.0
+}
+
+/// The `--duration-s` argument for [`landing_duration_s`].
+fn duration_arg(fault_s: f64, detect_ms: f64) -> String {
+    format!("{:.1}", landing_duration_s(fault_s, detect_ms))
+}
+
+/// The configured failsafe figures of tests/configs/faults_sitl.toml.
+fn failsafe_cfg() -> kestrel_config::FailsafeSection {
+    kestrel_config::load(repo().join("tests/configs/faults_sitl.toml"))
+        .unwrap()
+        .failsafe
+}
+
+/// SIGKILL `role` once io has integrated `after_s` of flight after the
+/// release (on the stack's clock, [`StackClock`]).
+fn kill_after_release(role: &str, inst: &str, _out: &Path, after_s: f64) -> u32 {
     let pid = pid_of(role, inst);
-    wait_for(60.0, "the release", || {
-        std::fs::read_to_string(out.join("stack.log")).is_ok_and(|l| l.contains("the clock starts"))
-    });
-    std::thread::sleep(Duration::from_secs_f64(after_s));
+    let mut clock = StackClock::open(inst);
+    clock.wait_flight_time(after_s);
+    drop(clock);
     // SAFETY: kill(2) on a pid we just found; no memory effects.
     let rc = unsafe { libc_kill(pid as i32, 9) };
     assert_eq!(rc, 0, "kill {role} pid {pid}");
@@ -220,6 +285,33 @@ fn landing(log: &Log, from_ns: u64) -> Landing {
 }
 
 /// Stamp of the first /event whose text contains `text`, ns.
+/// Flight time of monotonic stamp `ns`, s: since io's tick 0 after the
+/// release (the last `PlantTruth` of seq 1; on the stand io publishes seq 1).
+fn flight_time_s(log: &Log, ns: u64) -> f64 {
+    let epoch = log
+        .topic("/plant_truth")
+        .iter()
+        .rev()
+        .find(|(_, v)| v["header"]["seq"].as_u64() == Some(1))
+        .map(|(_, v)| v["header"]["stamp_ns"].as_u64().unwrap())
+        .expect("io's tick 0 in the log");
+    (ns as f64 - epoch as f64) * 1e-9
+}
+
+/// The fault came at flight time `fault_s` (the stack's clock) and its
+/// failsafe `detect_ms` later: the event at `[fault + detect − one sender
+/// period of 32 ms, fault + detect + 0.3 s]` (the test's 20 ms poll, the
+/// signal's delivery, the host).
+fn assert_detected_at(log: &Log, text: &str, fault_s: f64, detect_ms: f64) {
+    let t = flight_time_s(log, event_stamp(log, text));
+    let lo = fault_s + detect_ms * 1e-3 - 0.032;
+    let hi = fault_s + detect_ms * 1e-3 + 0.3;
+    assert!(
+        (lo..=hi).contains(&t),
+        "{text:?} at flight time {t:.3} s, expected within [{lo:.3}, {hi:.3}] s"
+    );
+}
+
 fn event_stamp(log: &Log, text: &str) -> u64 {
     log.topic("/event")
         .iter()
@@ -323,7 +415,8 @@ fn realtime_sigkill_guidance_without_restart_lands_and_disarms() {
     let cfg = config_with(tmp.path(), Some("restart = \"never\""), "");
     let out = tmp.path().join("rt");
     let inst = instance("killg");
-    let child = spawn_fly(&cfg, &out, &inst, &[]);
+    let dur = duration_arg(3.0, failsafe_cfg().setpoint_timeout_ms);
+    let child = spawn_fly(&cfg, &out, &inst, &["--duration-s", &dur]);
     kill_after_release("guidance", &inst, &out, 3.0);
     let o = finish(child, "fly");
     assert_ok(&o, "kestrel fly (guidance killed, restart never)");
@@ -348,6 +441,12 @@ fn realtime_sigkill_guidance_without_restart_lands_and_disarms() {
     assert!(ev.iter().any(|e| e.contains("process_exit")), "{ev:?}");
     assert!(ev.iter().any(|e| e.contains("setpoint stale")), "{ev:?}");
     assert!(ev.iter().any(|e| e.contains("disarmed")), "{ev:?}");
+    assert_detected_at(
+        &log,
+        "setpoint stale",
+        3.0,
+        failsafe_cfg().setpoint_timeout_ms,
+    );
     assert_safe_landing(&log, event_stamp(&log, "setpoint stale"));
     assert_nothing_left(&out, &inst);
 }
@@ -396,7 +495,9 @@ fn realtime_sigkill_vision_holds_then_lands() {
     std::fs::write(&cfg, text).unwrap();
     let out = tmp.path().join("rt");
     let inst = instance("killv");
-    let child = spawn_fly(&cfg, &out, &inst, &[]);
+    let fs = failsafe_cfg();
+    let dur = duration_arg(3.0, fs.vision_timeout_ms + fs.vision_hold_ms);
+    let child = spawn_fly(&cfg, &out, &inst, &["--duration-s", &dur]);
     kill_after_release("vision", &inst, &out, 3.0);
     let o = finish(child, "fly");
     assert_ok(&o, "kestrel fly (vision killed)");
@@ -412,6 +513,13 @@ fn realtime_sigkill_vision_holds_then_lands() {
     assert_eq!(t["armed"].as_u64(), Some(0), "not disarmed: {t}");
     let modes = command_modes(&log);
     assert_eq!(modes.last(), Some(&u64::from(mode::DISARMED)), "{modes:?}");
+    assert_detected_at(&log, "vision lost", 3.0, fs.vision_timeout_ms);
+    assert_detected_at(
+        &log,
+        "vision hold expired",
+        3.0,
+        fs.vision_timeout_ms + fs.vision_hold_ms,
+    );
     assert_safe_landing(&log, event_stamp(&log, "vision hold expired"));
     for topic in [
         "/plant_truth",
@@ -627,17 +735,19 @@ fn realtime_sigkill_of_the_launcher_lands_disarms_and_cleans_up() {
         .iter()
         .map(|r| pid_of(r, &inst))
         .collect();
-    wait_for(60.0, "the release", || {
-        std::fs::read_to_string(out.join("stack.log")).is_ok_and(|l| l.contains("the clock starts"))
-    });
-    std::thread::sleep(Duration::from_secs(3));
+    let mut clock = StackClock::open(&inst);
+    clock.wait_flight_time(3.0);
+    drop(clock);
     // SAFETY: kill(2) on our own child; no memory effects.
     assert_eq!(unsafe { libc_kill(child.id() as i32, 9) }, 0);
     let _ = child.wait();
     // The flight processes land, disarm and exit on their own (no signal
     // from the test): the landing failsafe's descent from ≈ 3 m at 0.5 m/s.
+    // Wall-time guard: twice what the landing needs on the stack's clock
+    // (detection after 1 s without the launcher, the descent, disarm).
+    let guard_s = 2.0 * landing_duration_s(0.0, 1000.0 + failsafe_cfg().setpoint_timeout_ms);
     wait_for(
-        30.0,
+        guard_s,
         "every flight process to exit after the launcher died",
         || pids.iter().all(|p| !pid_alive(*p)),
     );
