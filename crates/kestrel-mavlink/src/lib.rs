@@ -31,6 +31,7 @@
 
 pub mod frames;
 pub mod ingest;
+pub mod node;
 pub mod policy;
 pub mod replay;
 pub mod signing;

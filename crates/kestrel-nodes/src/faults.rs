@@ -309,6 +309,12 @@ macro_rules! forward_node {
         fn finished(&self) -> bool {
             self.inner.finished()
         }
+        fn fatal(&self) -> bool {
+            self.inner.fatal()
+        }
+        fn status_text(&mut self) -> Option<&str> {
+            self.inner.status_text()
+        }
     };
 }
 
@@ -335,6 +341,7 @@ impl<N: Node> Node for LoseOutput<N> {
                 Port::PositionRequest => out.position_request.clear(),
                 Port::PositionApplied => out.position_applied.clear(),
                 Port::LandRequest => out.land_request.clear(),
+                Port::Status => out.status.clear(),
             }
         }
     }

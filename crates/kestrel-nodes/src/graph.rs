@@ -21,6 +21,7 @@
 use crate::failsafe::TimedEvent;
 use kestrel_bus::msg::{
     ActuatorCommand, AttitudeSetpoint, ImuSample, PlantTruth, PoseSample, PositionSetpoint,
+    ProcessStatus,
 };
 
 /// A topic of the task graph (one bus topic each in the multi-process drivers).
@@ -43,6 +44,9 @@ pub enum Port {
     /// Operator LAND requests (`PositionSetpoint`, topic suffix
     /// [`crate::guidance::LAND_REQUEST_TOPIC`]).
     LandRequest,
+    /// `ProcessStatus` of every process (read by telemetry; each process
+    /// publishes its own through its status reporter, not as a node output).
+    Status,
 }
 
 /// How many samples of an input a step needs.
@@ -76,6 +80,11 @@ pub enum Trigger {
     Sample(Port),
     /// The node's own fixed period ([`NodeDecl::period_ns`]).
     Period,
+    /// A fixed period on wall-clock time in either timing mode, sleeping
+    /// (never spinning, whatever the wait strategy) between steps: a network
+    /// edge that owns a socket (telemetry, the MAVLink pose ingest). Not a
+    /// stage of [`TICK_ORDER`]; only the realtime driver runs it.
+    Wall,
 }
 
 /// The nodes of the graph.
@@ -89,6 +98,9 @@ pub enum NodeId {
     Guidance,
     /// Attitude law (31), (37), (41) + mixer.
     Attitude,
+    /// The MAVLink ground-station link (outside the tick order: it only
+    /// listens to the flight topics and publishes operator requests).
+    Telemetry,
 }
 
 impl NodeId {
@@ -99,16 +111,19 @@ impl NodeId {
             NodeId::Vision => "vision",
             NodeId::Guidance => "guidance",
             NodeId::Attitude => "attitude",
+            NodeId::Telemetry => "telemetry",
         }
     }
 
-    /// Index 0..4 (for per-node arrays).
+    /// Index 0..5 (for per-node arrays; the four flight nodes of
+    /// [`TICK_ORDER`] are 0..4).
     pub fn index(self) -> usize {
         match self {
             NodeId::Io => 0,
             NodeId::Vision => 1,
             NodeId::Guidance => 2,
             NodeId::Attitude => 3,
+            NodeId::Telemetry => 4,
         }
     }
 }
@@ -329,6 +344,8 @@ pub const TRUTH_CAPACITY: usize = 128;
 pub const PORT_CAPACITY: usize = 64;
 /// Capacity of the operator setpoint ports.
 pub const REQUEST_CAPACITY: usize = 8;
+/// Capacity of [`Mailbox::status`].
+pub const STATUS_CAPACITY: usize = 32;
 
 /// The samples of every port for one step: the driver fills a node's inbox
 /// with its declared inputs and publishes its declared outputs from its
@@ -351,6 +368,8 @@ pub struct Mailbox {
     pub position_applied: Batch<PositionSetpoint, REQUEST_CAPACITY>,
     /// Operator LAND requests.
     pub land_request: Batch<PositionSetpoint, REQUEST_CAPACITY>,
+    /// `ProcessStatus` of the processes.
+    pub status: Batch<ProcessStatus, STATUS_CAPACITY>,
     /// This step falls on the node's period ([`NodeDecl::period_ticks`];
     /// realtime: every wake). Guidance runs its fixed-rate law and its
     /// vision-loss check only on periodic steps.
@@ -368,6 +387,7 @@ impl Mailbox {
         self.position_request.clear();
         self.position_applied.clear();
         self.land_request.clear();
+        self.status.clear();
         self.periodic = false;
     }
 
@@ -382,6 +402,7 @@ impl Mailbox {
             Port::PositionRequest => self.position_request.len(),
             Port::PositionApplied => self.position_applied.len(),
             Port::LandRequest => self.land_request.len(),
+            Port::Status => self.status.len(),
         }
     }
 
@@ -405,6 +426,7 @@ impl Mailbox {
             Port::LandRequest => self
                 .land_request
                 .extend_from(from.land_request.as_slice(), need),
+            Port::Status => self.status.extend_from(from.status.as_slice(), need),
         }
     }
 }
@@ -436,6 +458,16 @@ pub struct NodeStatus {
     pub rejected: u64,
     /// Failsafe activations so far.
     pub failsafe_events: u64,
+    /// Events of the node's achieved rate counted by the node itself (e.g.
+    /// accepted operator commands); `None`: the driver counts the regular
+    /// outputs on [`NodeDecl::rate_port`].
+    pub rate_events: Option<u64>,
+    /// Missed input samples counted by the node (e.g. pose gaps of a network
+    /// source); `None`: the driver's count (queue overflows, missed periods).
+    pub missed: Option<u64>,
+    /// Worst input latency measured by the node, ns; `None`: the driver's
+    /// figure from the outputs' source stamps.
+    pub worst_latency_ns: Option<u64>,
 }
 
 /// A node of the task graph: one `step` from inputs at time t to outputs.
@@ -490,6 +522,13 @@ pub trait Node {
     fn fatal(&self) -> bool {
         false
     }
+
+    /// A new status text for the process's `last_error` since the last
+    /// call (formatted by the node, rarely: not on a fast loop's path).
+    /// Default: none.
+    fn status_text(&mut self) -> Option<&str> {
+        None
+    }
 }
 
 impl<N: Node + ?Sized> Node for &mut N {
@@ -519,5 +558,8 @@ impl<N: Node + ?Sized> Node for &mut N {
     }
     fn fatal(&self) -> bool {
         (**self).fatal()
+    }
+    fn status_text(&mut self) -> Option<&str> {
+        (**self).status_text()
     }
 }

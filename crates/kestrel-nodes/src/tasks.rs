@@ -150,6 +150,7 @@ impl<B: IoBackend> Node for IoTask<B> {
             mode: Some(self.watchdog.bus_mode()),
             rejected: 0,
             failsafe_events: self.watchdog.failsafe_events() + self.backend_events.activations(),
+            ..NodeStatus::default()
         }
     }
 }
@@ -403,6 +404,7 @@ impl Node for GuidanceTask {
             mode: Some(self.node.bus_mode()),
             rejected: self.node.rejected_inputs(),
             failsafe_events: self.node.failsafe_events(),
+            ..NodeStatus::default()
         }
     }
 }
@@ -501,6 +503,7 @@ impl Node for AttitudeTask {
             mode: (m != crate::failsafe::AttitudeMode::Starting).then(|| m.bus_mode()),
             rejected: c.rejected_setpoints + c.rejected_imu,
             failsafe_events: self.node.failsafe_events(),
+            ..NodeStatus::default()
         }
     }
 }

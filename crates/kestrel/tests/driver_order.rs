@@ -187,7 +187,7 @@ impl Node for RecNode {
                 NodeId::Attitude => {
                     inbox.attitude_setpoint.last().map(|s| s.header.source_seq) == Some(k)
                 }
-                NodeId::Io => true,
+                NodeId::Io | NodeId::Telemetry => true,
             };
             if !seen {
                 self.missing.lock().unwrap().push((k, self.decl.id, phase));
@@ -231,7 +231,7 @@ impl Node for RecNode {
                     });
                 }
             }
-            NodeId::Io => unreachable!(),
+            NodeId::Io | NodeId::Telemetry => unreachable!(),
         }
     }
 }

@@ -91,6 +91,7 @@ pub fn process_id_of(id: NodeId) -> u32 {
         NodeId::Vision => process_id::VISION,
         NodeId::Guidance => process_id::GUIDANCE,
         NodeId::Attitude => process_id::ATTITUDE,
+        NodeId::Telemetry => process_id::TELEMETRY,
     }
 }
 
@@ -105,6 +106,12 @@ pub fn run<N: Node + ?Sized, O: Observer>(
     obs: &mut O,
 ) -> anyhow::Result<()> {
     let decl = node.decl();
+    if decl.trigger == kestrel_nodes::graph::Trigger::Wall {
+        bail!(
+            "{}: a wall-clock node runs under the realtime driver in both timings",
+            decl.id.name()
+        );
+    }
     let Some((index, stage)) = Stage::of(decl.id).next() else {
         bail!("{} is not in the tick order", decl.id.name());
     };

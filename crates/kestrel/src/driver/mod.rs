@@ -14,10 +14,12 @@
 //! [`Trigger`]: kestrel_nodes::graph::Trigger
 //! [`Node`]: kestrel_nodes::graph::Node
 
+pub mod context;
 pub mod lockstep;
 pub mod observe;
 pub mod ports;
 pub mod realtime;
+pub mod status;
 
 use kestrel_bus::Bus;
 use kestrel_bus::msg::ActuatorCommand;
@@ -137,6 +139,8 @@ impl Unsupervised {
 pub trait Observer {
     /// The step's inputs were read at `now` (before the step).
     fn on_inputs(&mut self, now: u64, inbox: &Mailbox) {}
+    /// The node has a new status text ([`kestrel_nodes::graph::Node::status_text`]; rare).
+    fn on_status_text(&mut self, text: &str) {}
     /// The step's outputs, about to be published at `now` (may re-stamp).
     fn before_publish(&mut self, now: u64, out: &mut Mailbox) {}
     /// The step's outputs were published; `status` is the node's after it.
@@ -176,6 +180,10 @@ impl<A: Observer, B: Observer> Observer for Both<A, B> {
     fn on_inputs(&mut self, now: u64, inbox: &Mailbox) {
         self.0.on_inputs(now, inbox);
         self.1.on_inputs(now, inbox);
+    }
+    fn on_status_text(&mut self, text: &str) {
+        self.0.on_status_text(text);
+        self.1.on_status_text(text);
     }
     fn before_publish(&mut self, now: u64, out: &mut Mailbox) {
         self.0.before_publish(now, out);
@@ -230,6 +238,11 @@ impl<O: Observer> Observer for Option<O> {
     fn on_inputs(&mut self, now: u64, inbox: &Mailbox) {
         if let Some(o) = self {
             o.on_inputs(now, inbox);
+        }
+    }
+    fn on_status_text(&mut self, text: &str) {
+        if let Some(o) = self {
+            o.on_status_text(text);
         }
     }
     fn before_publish(&mut self, now: u64, out: &mut Mailbox) {
@@ -308,6 +321,9 @@ pub(crate) fn finish_step<N: kestrel_nodes::graph::Node + ?Sized, O: Observer>(
     ports.publish(decl, out)?;
     let status = node.status();
     obs.after_step(now, out, status);
+    if let Some(text) = node.status_text() {
+        obs.on_status_text(text);
+    }
     if let Some(reason) = node.take_reject() {
         obs.on_reject(reason, status);
     }

@@ -3,7 +3,7 @@
 //! [`BenchObserver`] (`kestrel bench` hop and loop histograms).
 
 use super::Observer;
-use crate::process::StatusReporter;
+use super::status::StatusReporter;
 use crate::process::bench_hooks::BenchHooks;
 use kestrel_bus::msg::{ActuatorCommand, mode};
 use kestrel_bus::now_ns;
@@ -45,12 +45,18 @@ fn answered_stamp(port: Port, out: &Mailbox) -> impl Iterator<Item = u64> + '_ {
 pub struct StatusObserver<'a> {
     status: &'a mut StatusReporter,
     rate_port: Port,
+    /// The node counts its missed samples itself ([`NodeStatus::missed`]).
+    missed_by_node: Option<u64>,
 }
 
 impl<'a> StatusObserver<'a> {
     /// Report into `status`, counting the rate on `rate_port`.
     pub fn new(status: &'a mut StatusReporter, rate_port: Port) -> Self {
-        Self { status, rate_port }
+        Self {
+            status,
+            rate_port,
+            missed_by_node: None,
+        }
     }
 }
 
@@ -58,19 +64,37 @@ impl Observer for StatusObserver<'_> {
     fn after_step(&mut self, now: u64, out: &Mailbox, status: NodeStatus) {
         let st = &mut *self.status;
         st.loops += 1;
-        let regular = match self.rate_port {
-            Port::Truth => out.truth.len(),
-            port => answered_stamp(port, out).count(),
-        };
-        st.rate_events += regular as u64;
-        for s in answered_stamp(self.rate_port, out) {
-            st.worst_latency_ns = st.worst_latency_ns.max(now.saturating_sub(s));
+        match status.rate_events {
+            Some(n) => st.rate_events = n,
+            None => {
+                let regular = match self.rate_port {
+                    Port::Truth => out.truth.len(),
+                    port => answered_stamp(port, out).count(),
+                };
+                st.rate_events += regular as u64;
+            }
+        }
+        match status.worst_latency_ns {
+            Some(w) => st.worst_latency_ns = w,
+            None => {
+                for s in answered_stamp(self.rate_port, out) {
+                    st.worst_latency_ns = st.worst_latency_ns.max(now.saturating_sub(s));
+                }
+            }
         }
         if let Some(m) = status.mode {
             st.mode = m;
         }
         st.rejected = status.rejected;
+        self.missed_by_node = status.missed;
+        if let Some(m) = status.missed {
+            st.missed = m;
+        }
         st.poll(now);
+    }
+
+    fn on_status_text(&mut self, text: &str) {
+        self.status.set_last(text);
     }
 
     fn on_event(&mut self, now: u64, ev: &TimedEvent, status: NodeStatus) {
@@ -91,7 +115,9 @@ impl Observer for StatusObserver<'_> {
     }
 
     fn counters(&mut self, missed: u64, overruns: u64) {
-        self.status.missed = missed;
+        if self.missed_by_node.is_none() {
+            self.status.missed = missed;
+        }
         self.status.overruns = overruns;
     }
 
@@ -158,7 +184,7 @@ impl Observer for BenchObserver<'_> {
                     b.loop_begin_event(t.header.stamp_ns, now, 0);
                 }
             }
-            NodeId::Io => {}
+            NodeId::Io | NodeId::Telemetry => {}
         }
     }
 
@@ -190,6 +216,7 @@ impl Observer for BenchObserver<'_> {
                     s.publish_ns = now_ns();
                 }
             }
+            NodeId::Telemetry => {}
         }
     }
 

@@ -4,6 +4,7 @@
 use anyhow::Context;
 use kestrel_bus::msg::{
     ActuatorCommand, AttitudeSetpoint, ImuSample, PlantTruth, PoseSample, PositionSetpoint,
+    ProcessStatus,
 };
 use kestrel_bus::{Bus, Publisher, Subscriber, Topic, Waiter};
 use kestrel_nodes::graph::{Batch, InputDecl, Mailbox, Need, NodeDecl, Port};
@@ -22,6 +23,7 @@ pub struct BusPorts {
     request_in: Option<Subscriber<PositionSetpoint>>,
     applied_in: Option<Subscriber<PositionSetpoint>>,
     land_in: Option<Subscriber<PositionSetpoint>>,
+    status_in: Option<Subscriber<ProcessStatus>>,
     truth_out: Option<Publisher<PlantTruth>>,
     imu_out: Option<Publisher<ImuSample>>,
     pose_out: Option<Publisher<PoseSample>>,
@@ -30,6 +32,7 @@ pub struct BusPorts {
     request_out: Option<Publisher<PositionSetpoint>>,
     applied_out: Option<Publisher<PositionSetpoint>>,
     land_out: Option<Publisher<PositionSetpoint>>,
+    status_out: Option<Publisher<ProcessStatus>>,
 }
 
 fn sub<T: Topic>(bus: &Bus, port: Port, queue: usize) -> anyhow::Result<Subscriber<T>> {
@@ -113,6 +116,7 @@ impl BusPorts {
                 Port::PositionRequest => p.request_in = Some(sub(bus, port, queue)?),
                 Port::PositionApplied => p.applied_in = Some(sub(bus, port, queue)?),
                 Port::LandRequest => p.land_in = Some(sub(bus, port, queue)?),
+                Port::Status => p.status_in = Some(sub(bus, port, queue)?),
             }
         }
         for port in decl.outputs.iter().copied() {
@@ -125,6 +129,7 @@ impl BusPorts {
                 Port::PositionRequest => p.request_out = Some(publ(bus, port)?),
                 Port::PositionApplied => p.applied_out = Some(publ(bus, port)?),
                 Port::LandRequest => p.land_out = Some(publ(bus, port)?),
+                Port::Status => p.status_out = Some(publ(bus, port)?),
             }
         }
         Ok(p)
@@ -160,6 +165,7 @@ impl BusPorts {
                     fill_one(&mut self.applied_in, i.need, &mut inbox.position_applied)?
                 }
                 Port::LandRequest => fill_one(&mut self.land_in, i.need, &mut inbox.land_request)?,
+                Port::Status => fill_one(&mut self.status_in, i.need, &mut inbox.status)?,
             }
         }
         Ok(())
@@ -190,6 +196,7 @@ impl BusPorts {
             Port::PositionRequest => publish_all(&mut self.request_out, &out.position_request),
             Port::PositionApplied => publish_all(&mut self.applied_out, &out.position_applied),
             Port::LandRequest => publish_all(&mut self.land_out, &out.land_request),
+            Port::Status => publish_all(&mut self.status_out, &out.status),
         }
     }
 
@@ -207,6 +214,7 @@ impl BusPorts {
             Port::PositionRequest => attach(waiter, &self.request_in),
             Port::PositionApplied => attach(waiter, &self.applied_in),
             Port::LandRequest => attach(waiter, &self.land_in),
+            Port::Status => attach(waiter, &self.status_in),
         }
     }
 
@@ -221,6 +229,7 @@ impl BusPorts {
             Port::PositionRequest => lost(&self.request_in),
             Port::PositionApplied => lost(&self.applied_in),
             Port::LandRequest => lost(&self.land_in),
+            Port::Status => lost(&self.status_in),
         }
     }
 

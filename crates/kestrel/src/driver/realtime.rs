@@ -48,17 +48,24 @@ pub fn run<N: Node + ?Sized, O: Observer>(
 ) -> anyhow::Result<()> {
     let decl = node.decl();
     let period_ns = decl.period_ns.max(1);
-    let mut waiter = env.bus.waiter(crate::process::wait_strategy(env.cfg))?;
+    let strategy = match decl.trigger {
+        // Sleep to the deadline, never spin.
+        Trigger::Wall => kestrel_bus::WaitStrategy::SleepSpin { spin_us: 0 },
+        _ => crate::process::wait_strategy(env.cfg),
+    };
+    let mut waiter = env.bus.waiter(strategy)?;
     let trigger_port = match decl.trigger {
         Trigger::Sample(port) => {
             ports.attach(&mut waiter, port)?;
             Some(port)
         }
-        Trigger::Period => None,
+        Trigger::Period | Trigger::Wall => None,
         Trigger::PlantTick => bail!("{}: the tick owner runs under `run_owner`", decl.id.name()),
     };
     let mut pacer = match decl.trigger {
-        Trigger::Period => Some(kestrel_rt::Pacer::new(period_ns, now_ns() + period_ns)?),
+        Trigger::Period | Trigger::Wall => {
+            Some(kestrel_rt::Pacer::new(period_ns, now_ns() + period_ns)?)
+        }
         _ => None,
     };
     let mut inbox = Box::<Mailbox>::default();

@@ -1,0 +1,213 @@
+//! What a process holds while it runs a node: its configuration, bus,
+//! shutdown and supervisor flags, systemd notifier, status reporter and the
+//! bench hooks ([`Ctx`], set up by [`open`]), and how a node is put under a
+//! driver with the standard observers ([`with_driver`], [`drive`]).
+
+use super::observe::{BenchObserver, StatusObserver, SystemdObserver};
+use super::ports::BusPorts;
+use super::status::StatusReporter;
+use super::{Both, Env};
+use crate::process::bench_hooks;
+use crate::process::{ProcessArgs, Role, load_config};
+use anyhow::Context;
+use kestrel_bus::{Bus, BusOptions, WaitStrategy};
+use kestrel_config::{StackConfig, Timing, WaitStrategySetting};
+use kestrel_nodes::graph::{Node, NodeDecl};
+use kestrel_rt::{ShutdownFlag, SupervisorWatch};
+
+/// Whether the bus of this configuration runs in event mode (every process of
+/// an instance must agree): only real-time flights with `wait_strategy = "event"`.
+pub fn bus_events(cfg: &StackConfig) -> bool {
+    cfg.stack.timing == Timing::Realtime && cfg.stack.wait_strategy == WaitStrategySetting::Event
+}
+
+/// Bus options of node `node` for this configuration: its instance, its
+/// private root directory (`stack.root_dir`, else the bus default
+/// `kestrel_bus::default_root_dir(instance)`: every process, the launcher and
+/// `kestrel goto` of one instance thus agree) and the event mode.
+pub fn bus_options(cfg: &StackConfig, node: &str) -> BusOptions {
+    let o = BusOptions::new(cfg.stack.instance.clone(), node).with_events(bus_events(cfg));
+    match &cfg.stack.root_dir {
+        Some(dir) => o.with_root_dir(dir.clone()),
+        None => o,
+    }
+}
+
+/// The bus wait strategy of the configuration (real-time mode).
+pub fn wait_strategy(cfg: &StackConfig) -> WaitStrategy {
+    match cfg.stack.wait_strategy {
+        WaitStrategySetting::Event => WaitStrategy::Event,
+        WaitStrategySetting::Poll => WaitStrategy::Poll,
+        WaitStrategySetting::SleepSpin => WaitStrategy::SleepSpin {
+            spin_us: cfg.stack.spin_us,
+        },
+    }
+}
+
+/// How long a process keeps its ports after its final status, ms.
+pub const FINAL_LINGER_MS: u64 = 30;
+
+/// What every process holds: its configuration, bus, shutdown flag, status.
+#[derive(Debug)]
+pub struct Ctx {
+    /// The validated configuration (with command-line overrides).
+    pub cfg: StackConfig,
+    /// This process's bus.
+    pub bus: Bus,
+    /// SIGINT/SIGTERM flag (installed after the bus, see [`open`]).
+    pub shutdown: ShutdownFlag,
+    /// Whether the launcher that started this process died (parent-death signal).
+    pub supervisor: SupervisorWatch,
+    /// systemd readiness/watchdog notifications (a no-op outside systemd).
+    pub notifier: kestrel_rt::watchdog::Notifier,
+    /// Which process this is.
+    pub role: Role,
+    /// Lockstep (true) or realtime.
+    pub lockstep: bool,
+    /// Status publisher.
+    pub status: StatusReporter,
+    /// `kestrel bench` recorder (`--bench-dir`, realtime only), else `None`.
+    pub bench: Option<bench_hooks::BenchHooks>,
+}
+
+impl Ctx {
+    /// Plant step, ns.
+    pub fn step_ns(&self) -> u64 {
+        self.cfg.step_ns()
+    }
+
+    /// `true` once SIGINT/SIGTERM arrived (one atomic load). Processes
+    /// without a flight role (telemetry, the MAVLink pose ingest) also stop
+    /// when the launcher is gone; the flight nodes' drivers land first (see
+    /// [`crate::driver::SupervisorLost`]).
+    pub fn stopping(&self) -> bool {
+        self.shutdown.is_set() || self.supervisor.is_lost()
+    }
+}
+
+/// Set up a process: parent-death signal, configuration, bus, shutdown flag
+/// (installed *after* `Bus::open`, because opening the bus installs
+/// iceoryx2's own SIGINT/SIGTERM handler; signal-hook chains to it, so both
+/// see the signal), RT settings, status reporter.
+///
+/// # Errors
+/// Configuration, bus or signal-handler errors.
+pub fn open(role: Role, args: &ProcessArgs) -> anyhow::Result<Ctx> {
+    let notifier = kestrel_rt::watchdog::Notifier::from_env().unwrap_or_else(|e| {
+        tracing::warn!(error = %e, "cannot reach systemd's notify socket; not notifying");
+        kestrel_rt::watchdog::Notifier::disabled()
+    });
+
+    let cfg = load_config(
+        &args.config,
+        args.instance.as_deref(),
+        args.timing,
+        args.duration_s,
+    )?;
+    let bus = Bus::open(&bus_options(&cfg, role.name()))
+        .with_context(|| format!("{}: cannot open the bus", role.name()))?;
+    let shutdown = ShutdownFlag::install().context("cannot install the SIGINT/SIGTERM handler")?;
+    // After Bus::open too: iceoryx2 installs signal handlers of its own.
+    let supervisor = kestrel_rt::SupervisorWatch::install().unwrap_or_else(|e| {
+        tracing::warn!(error = %e, "cannot watch the launcher (parent-death signal)");
+        kestrel_rt::SupervisorWatch::none()
+    });
+    let sec = role.section(&cfg);
+    let settings = kestrel_rt::RtSettings {
+        rt_priority: sec.rt_priority.map(|p| u8::try_from(p).unwrap_or(u8::MAX)),
+        cpu: sec.cpu,
+        mlockall: sec.mlockall,
+    };
+    let report = kestrel_rt::apply(&settings);
+    tracing::info!(process = role.name(), rt = %report, "RT settings");
+    let status = StatusReporter::new(&bus, role.id(), role.configured_rate_hz(&cfg))?;
+    let lockstep = cfg.stack.timing == Timing::Lockstep;
+    let bench = match &args.bench_dir {
+        Some(dir) if !lockstep => Some(bench_hooks::BenchHooks::new(
+            role,
+            dir,
+            args.bench_warmup_s,
+            // Loop rate: vision iterates on every PlantTruth.
+            match role {
+                Role::Vision => cfg.plant.step_hz,
+                _ => role.configured_rate_hz(&cfg),
+            },
+            &report,
+        )?),
+        _ => None,
+    };
+    tracing::info!(
+        process = role.name(),
+        instance = %cfg.stack.instance,
+        timing = if lockstep { "lockstep" } else { "realtime" },
+        pid = std::process::id(),
+        "started"
+    );
+    Ok(Ctx {
+        cfg,
+        bus,
+        shutdown,
+        supervisor,
+        notifier,
+        role,
+        lockstep,
+        status,
+        bench,
+    })
+}
+
+/// The observers every process wraps around its driver: status, and the
+/// bench hooks when `kestrel bench` asked for them.
+pub type Observers<'a> =
+    Both<StatusObserver<'a>, Both<Option<BenchObserver<'a>>, SystemdObserver<'a>>>;
+
+/// Split `ctx` into the driver's [`Env`] and the [`Observers`] of a node
+/// with declaration `decl`, and run `f` with them.
+pub fn with_driver<R>(
+    ctx: &mut Ctx,
+    decl: &NodeDecl,
+    f: impl FnOnce(&Env<'_>, &mut Observers<'_>) -> R,
+) -> R {
+    let Ctx {
+        cfg,
+        bus,
+        shutdown,
+        supervisor,
+        status,
+        bench,
+        notifier,
+        ..
+    } = ctx;
+    let env = Env {
+        cfg,
+        bus,
+        shutdown,
+        supervisor,
+    };
+    let mut obs = Both(
+        StatusObserver::new(status, decl.rate_port),
+        Both(
+            bench.as_mut().map(|b| BenchObserver::new(b, decl.id)),
+            SystemdObserver::new(notifier),
+        ),
+    );
+    f(&env, &mut obs)
+}
+
+/// Run an ordinary node (not the tick owner) under the configured driver
+/// (lockstep or realtime; a [`kestrel_nodes::graph::Trigger::Wall`] node
+/// always realtime) until stopped.
+///
+/// # Errors
+/// Bus errors of the driver.
+pub fn drive<N: Node>(ctx: &mut Ctx, node: &mut N, ports: &mut BusPorts) -> anyhow::Result<()> {
+    let decl = node.decl();
+    let lockstep = ctx.lockstep && decl.trigger != kestrel_nodes::graph::Trigger::Wall;
+    with_driver(ctx, &decl, |env, obs| {
+        if lockstep {
+            crate::driver::lockstep::run(env, node, ports, obs)
+        } else {
+            crate::driver::realtime::run(env, node, ports, obs)
+        }
+    })
+}
