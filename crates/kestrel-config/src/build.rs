@@ -277,7 +277,7 @@ impl StackConfig {
             // actuators must still be plausible.
             kestrel_plant::actuators::TIME_CONSTANT_S
                 .check("rotors.time_constant_s", tau)
-                .map_err(|e| from_plant(&e))?;
+                .map_err(|e| from_plant(&e.into()))?;
         }
         self.imu_params()
             .validate(plant.step_hz)

@@ -68,79 +68,11 @@ pub(crate) fn non_negative(
     }
 }
 
-/// The allowed range of one parameter, stated once next to the struct that owns it
-/// (e.g. [`crate::mixer::ARM_LENGTH_M`]); values must also be finite. Build it with the
-/// crate's `bounds!` macro so that the message quotes exactly the numbers checked.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Bounds {
-    /// Lower bound, in the unit of the parameter.
-    pub min: f64,
-    /// Whether `min` itself is allowed (`[min, ...`) or not (`(min, ...`).
-    pub min_inclusive: bool,
-    /// Upper bound (always allowed), in the unit of the parameter.
-    pub max: f64,
-    /// Human-readable statement of the range, e.g. `"must be finite and in [0.02, 2] m"`.
-    pub allowed: &'static str,
-}
+pub use kestrel_geometry::Bounds;
+pub(crate) use kestrel_geometry::bounds;
 
-impl Bounds {
-    /// `true` when `value` is finite and inside the range.
-    #[must_use]
-    pub fn contains(&self, value: f64) -> bool {
-        value.is_finite()
-            && (if self.min_inclusive {
-                value >= self.min
-            } else {
-                value > self.min
-            })
-            && value <= self.max
-    }
-
-    /// Checks `value`, naming `field` in the error.
-    ///
-    /// # Errors
-    /// [`ParamError::Invalid`] naming `field` when `value` is outside the range or not finite.
-    pub fn check(&self, field: &'static str, value: f64) -> Result<(), ParamError> {
-        if self.contains(value) {
-            Ok(())
-        } else {
-            Err(ParamError::invalid(field, value, self.allowed))
-        }
+impl From<kestrel_geometry::OutOfBounds> for ParamError {
+    fn from(e: kestrel_geometry::OutOfBounds) -> Self {
+        ParamError::invalid(e.field, e.value, e.allowed)
     }
 }
-
-/// `bounds!(> 0, <= 100, "1/s^2")` or `bounds!(>= 0.02, <= 2, "m")`: a [`Bounds`] whose
-/// message is built from the same literals that are checked.
-macro_rules! bounds {
-    (>= $min:literal, <= $max:literal, $unit:literal) => {
-        $crate::error::Bounds {
-            min: $min,
-            min_inclusive: true,
-            max: $max,
-            allowed: concat!(
-                "must be finite and in [",
-                stringify!($min),
-                ", ",
-                stringify!($max),
-                "] ",
-                $unit
-            ),
-        }
-    };
-    (> $min:literal, <= $max:literal, $unit:literal) => {
-        $crate::error::Bounds {
-            min: $min,
-            min_inclusive: false,
-            max: $max,
-            allowed: concat!(
-                "must be finite and in (",
-                stringify!($min),
-                ", ",
-                stringify!($max),
-                "] ",
-                $unit
-            ),
-        }
-    };
-}
-pub(crate) use bounds;

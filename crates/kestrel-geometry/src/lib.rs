@@ -16,12 +16,15 @@
 //! - [`quaternion`]: unit quaternion ↔ rotation matrix;
 //! - [`exp`]: exponential map and rotation angle (7)–(8);
 //! - [`orthonormal`]: orthonormality defect and the two re-orthonormalisations (the cheap
-//!   Newton–Schulz step of the plant's integrator, the exact SVD projection).
+//!   Newton–Schulz step of the plant's integrator, the exact SVD projection);
+//! - [`bounds`]: the allowed range of a numeric parameter ([`Bounds`], [`bounds!`]), shared by
+//!   the parameter structs of both crates (not geometry, but the one crate below both).
 //!
 //! The numerics are pinned: the plant's trajectory and the lockstep = `kestrel sim` identity
 //! depend on the exact floating-point operations here, so any change of operation order must be
 //! checked against `kestrel sim` output byte for byte.
 
+pub mod bounds;
 pub mod euler;
 pub mod exp;
 pub mod orthonormal;
@@ -30,6 +33,7 @@ pub mod skew;
 #[cfg(feature = "testing")]
 pub mod testing;
 
+pub use bounds::{Bounds, OutOfBounds};
 pub use euler::{
     euler_zyx_from_rotation, rotation_from_euler_zyx, rotation_from_euler_zyx_roll_first,
 };

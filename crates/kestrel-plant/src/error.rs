@@ -68,78 +68,11 @@ pub(crate) fn finite(field: &'static str, value: f64) -> Result<(), PlantError> 
     }
 }
 
-/// The allowed range of one parameter, stated once next to the struct that owns it
-/// (e.g. [`crate::vehicle::MASS_KG`]); values must also be finite.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Bounds {
-    /// Lower bound, in the unit of the parameter.
-    pub min: f64,
-    /// Whether `min` itself is allowed (`[min, ...`) or not (`(min, ...`).
-    pub min_inclusive: bool,
-    /// Upper bound (always allowed), in the unit of the parameter.
-    pub max: f64,
-    /// Human-readable statement of the range, e.g. `"finite and in [0.01, 1000.0] kg"`.
-    pub allowed: &'static str,
-}
+pub use kestrel_geometry::Bounds;
+pub(crate) use kestrel_geometry::bounds;
 
-impl Bounds {
-    /// `true` when `value` is finite and inside the range.
-    #[must_use]
-    pub fn contains(&self, value: f64) -> bool {
-        value.is_finite()
-            && (if self.min_inclusive {
-                value >= self.min
-            } else {
-                value > self.min
-            })
-            && value <= self.max
-    }
-
-    /// Checks `value`, naming `field` in the error.
-    ///
-    /// # Errors
-    /// [`PlantError::Invalid`] naming `field` when `value` is outside the range or not finite.
-    pub fn check(&self, field: &'static str, value: f64) -> Result<(), PlantError> {
-        if self.contains(value) {
-            Ok(())
-        } else {
-            Err(invalid(field, value, self.allowed))
-        }
+impl From<kestrel_geometry::OutOfBounds> for PlantError {
+    fn from(e: kestrel_geometry::OutOfBounds) -> Self {
+        invalid(e.field, e.value, e.allowed)
     }
 }
-
-/// `bounds!(> 0.0, <= 1.0, "s")` or `bounds!(>= 0.01, <= 1000.0, "kg")`: a [`Bounds`]
-/// whose message is built from the same literals that are checked.
-macro_rules! bounds {
-    (>= $min:literal, <= $max:literal, $unit:literal) => {
-        $crate::error::Bounds {
-            min: $min,
-            min_inclusive: true,
-            max: $max,
-            allowed: concat!(
-                "finite and in [",
-                stringify!($min),
-                ", ",
-                stringify!($max),
-                "] ",
-                $unit
-            ),
-        }
-    };
-    (> $min:literal, <= $max:literal, $unit:literal) => {
-        $crate::error::Bounds {
-            min: $min,
-            min_inclusive: false,
-            max: $max,
-            allowed: concat!(
-                "finite and in (",
-                stringify!($min),
-                ", ",
-                stringify!($max),
-                "] ",
-                $unit
-            ),
-        }
-    };
-}
-pub(crate) use bounds;

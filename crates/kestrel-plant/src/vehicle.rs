@@ -67,7 +67,8 @@ impl VehicleParams {
                 ));
             }
         }
-        GRAVITY_MPS2.check("vehicle.gravity_mps2", self.gravity_mps2)
+        GRAVITY_MPS2.check("vehicle.gravity_mps2", self.gravity_mps2)?;
+        Ok(())
     }
 }
 
