@@ -98,6 +98,7 @@ macro_rules! bounds {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     #[test]
     fn the_message_quotes_the_numbers_checked_and_open_lower_bounds_exclude_the_bound() {
