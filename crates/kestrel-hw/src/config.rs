@@ -16,6 +16,7 @@
 //! buffer_length = 64                # scans the kernel buffer holds
 //! axes = ["+x", "-y", "-z"]         # body (FRD) axis i = sign × sensor axis
 //! magnetometer = false              # also capture in_magn_{x,y,z} of this device
+//! gap_timeout_ms = 50.0             # no scan for this long: failsafe, motors to the safe pulse
 //!
 //! [io.linux.pwm]
 //! protocol = "pwm"                  # "pwm" (1000–2000 µs at 50–490 Hz) | "oneshot125" (125–250 µs)
@@ -94,6 +95,15 @@ pub struct ImuConfig {
     /// Also capture `in_magn_{x,y,z}` of the same device. Default false.
     #[serde(default)]
     pub magnetometer: bool,
+    /// No scan for this long (stack time) after start is a fatal sensor gap:
+    /// the io backend puts the motors to the safe pulse and ends the flight,
+    /// ms in [1, 1000]. Default 50.
+    #[serde(default = "default_gap_timeout_ms")]
+    pub gap_timeout_ms: f64,
+}
+
+fn default_gap_timeout_ms() -> f64 {
+    50.0
 }
 
 fn default_buffer_length() -> u32 {
@@ -214,6 +224,13 @@ impl LinuxIoConfig {
             ));
         }
         axis_map(&imu.axes)?;
+        if !(imu.gap_timeout_ms.is_finite() && (1.0..=1000.0).contains(&imu.gap_timeout_ms)) {
+            return Err(HwError::config(
+                "io.linux.imu.gap_timeout_ms",
+                imu.gap_timeout_ms,
+                "must be in [1, 1000] ms",
+            ));
+        }
         if let Some(t) = &imu.trigger
             && (t.is_empty() || t.contains('\n'))
         {

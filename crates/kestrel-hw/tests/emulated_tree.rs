@@ -50,6 +50,7 @@ fn cfg(root: &Path) -> LinuxIoConfig {
             buffer_length: 32,
             axes: ["+x".into(), "+y".into(), "+z".into()],
             magnetometer: false,
+            gap_timeout_ms: 50.0,
         },
         pwm: pwm_cfg(EscProtocol::Pwm, 400.0),
     }

@@ -87,6 +87,7 @@ fn imu_read_and_thrust_writes_do_not_allocate() {
             buffer_length: 16,
             axes: ["+x".into(), "+y".into(), "+z".into()],
             magnetometer: false,
+            gap_timeout_ms: 50.0,
         },
         pwm: pwm.clone(),
     };
