@@ -38,7 +38,7 @@ pub mod vision;
 pub use attitude::AttitudeNode;
 pub use guidance::GuidanceNode;
 pub use io::{BackendFault, BackendFaultKind, IoBackend, IoClock, IoSim};
-pub use linux::{LinuxIo, has_ground_truth};
+pub use linux::{LinuxIo, LinuxStand, SharedLinuxIo, has_ground_truth};
 pub use record::{AlignedRecorder, Epoch, Summary, TrajectoryRecorder};
 pub use sim::{SimError, SimObserver, SimResult, TickEvents};
 pub use vision::{PoseSource, VisionSim};

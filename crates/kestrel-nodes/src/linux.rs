@@ -252,6 +252,14 @@ impl LinuxIo {
             return None;
         }
         self.last_stamp_ns = Some(stamp);
+        let mut sample = self.accept_unchecked(r, r.timestamp_ns - stamp as i64);
+        sample.publish_ns = now_t;
+        Some(sample)
+    }
+
+    /// The sample of `r` stamped `r.timestamp_ns − epoch` (no checks), published then.
+    fn accept_unchecked(&mut self, r: &ImuReading, epoch: i64) -> ImuSample {
+        let stamp = (r.timestamp_ns - epoch).max(0) as u64;
         self.imu_seq += 1;
         let mut fields = imu_fields::GYRO | imu_fields::ACCEL;
         let mut mag = [0.0; 3];
@@ -265,21 +273,21 @@ impl LinuxIo {
                 m[2] / TESLA_PER_GAUSS,
             ];
         }
-        Some(ImuSample {
+        ImuSample {
             header: Header {
                 stamp_ns: stamp,
                 seq: self.imu_seq,
                 source_stamp_ns: stamp,
                 source_seq: stamp / self.step_ns + 1,
             },
-            publish_ns: now_t,
+            publish_ns: stamp,
             quaternion_wxyz: [0.0; 4],
             angular_rate_rps: r.gyro_rps,
             specific_force_mps2: r.accel_mps2,
             magnetic_field_gauss: mag,
             fields_updated: fields,
             reserved: 0,
-        })
+        }
     }
 
     fn truth(&self, now_t: u64) -> PlantTruth {
@@ -303,6 +311,47 @@ impl LinuxIo {
             ground_contact: 0,
             armed: u32::from(armed),
         }
+    }
+
+    /// The vehicle on the stand, before the flight's clock starts (the realtime
+    /// driver's `hold_on_stand`, which overwrites every stamp with its own
+    /// deadline): the newest scan in range, stamped 0, with no time-line or gap
+    /// checks and without touching the epoch; the truth of tick 0. A failed read
+    /// is fatal as in flight (motors safe; the queued fault ends the flight at
+    /// its first tick).
+    pub fn sense_stand(&mut self) -> (PlantTruth, Option<ImuSample>) {
+        let mut newest = None;
+        if !self.lost {
+            for _ in 0..MAX_SCANS_PER_SENSE {
+                match self.imu.read() {
+                    Ok(Some(r)) => {
+                        self.counters.scans += 1;
+                        let in_range =
+                            |v: &[f64; 3], max: f64| v.iter().all(|x| x.is_finite() && x.abs() <= max);
+                        if in_range(&r.gyro_rps, MAX_GYRO_RPS)
+                            && in_range(&r.accel_mps2, MAX_ACCEL_MPS2)
+                        {
+                            newest = Some(r);
+                        } else {
+                            self.counters.rejected += 1;
+                        }
+                    }
+                    Ok(None) => break,
+                    Err(e) => {
+                        let errno = errno_of(&e);
+                        self.fail(if is_gone(errno) {
+                            BackendFaultKind::Lost
+                        } else {
+                            BackendFaultKind::Device { errno }
+                        });
+                        newest = None;
+                        break;
+                    }
+                }
+            }
+        }
+        let sample = newest.map(|r| self.accept_unchecked(&r, r.timestamp_ns));
+        (self.truth(0), sample)
     }
 
     /// Write the latched command to the ESCs (see the module docs).
@@ -437,5 +486,70 @@ impl IoBackend for LinuxIo {
             self.faults.rotate_left(1);
         }
         first
+    }
+}
+
+/// [`LinuxIo`] shared between io's flight backend and the stand of the
+/// realtime driver (both sense the one IMU; the driver uses them one after the
+/// other in one thread). Made by [`LinuxIo::share`].
+#[derive(Debug)]
+pub struct SharedLinuxIo(std::rc::Rc<std::cell::RefCell<LinuxIo>>);
+
+/// The vehicle on the stand through the real IMU ([`LinuxIo::sense_stand`]);
+/// never steps, never writes the motors.
+#[derive(Debug)]
+pub struct LinuxStand(std::rc::Rc<std::cell::RefCell<LinuxIo>>);
+
+impl LinuxIo {
+    /// Split into the flight backend and the stand.
+    pub fn share(self) -> (SharedLinuxIo, LinuxStand) {
+        let rc = std::rc::Rc::new(std::cell::RefCell::new(self));
+        (SharedLinuxIo(rc.clone()), LinuxStand(rc))
+    }
+}
+
+impl SharedLinuxIo {
+    /// Counters of the backend.
+    pub fn counters(&self) -> LinuxIoCounters {
+        self.0.borrow().counters
+    }
+}
+
+impl IoBackend for SharedLinuxIo {
+    fn sense(&mut self) -> (PlantTruth, Option<ImuSample>) {
+        self.0.borrow_mut().sense()
+    }
+    fn apply(&mut self, cmd: &ActuatorCommand) {
+        self.0.borrow_mut().apply(cmd);
+    }
+    fn step(&mut self) {
+        self.0.borrow_mut().step();
+    }
+    fn tick(&self) -> u64 {
+        self.0.borrow().tick()
+    }
+    fn time_ns(&self) -> u64 {
+        self.0.borrow().time_ns()
+    }
+    fn clock(&self) -> IoClock {
+        IoClock::Driver
+    }
+    fn fault(&mut self) -> Option<BackendFault> {
+        self.0.borrow_mut().fault()
+    }
+}
+
+impl IoBackend for LinuxStand {
+    fn sense(&mut self) -> (PlantTruth, Option<ImuSample>) {
+        self.0.borrow_mut().sense_stand()
+    }
+    /// The stand never drives the motors (the first armed command goes to the flight backend).
+    fn apply(&mut self, _cmd: &ActuatorCommand) {}
+    fn step(&mut self) {}
+    fn tick(&self) -> u64 {
+        0
+    }
+    fn time_ns(&self) -> u64 {
+        0
     }
 }

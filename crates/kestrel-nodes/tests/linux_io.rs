@@ -767,3 +767,47 @@ fn linux_backend_config_rules_name_the_field() {
     let e = err(&format!("{text}\n[vision]\nsource = \"mavlink\"\n{bad}"));
     assert!(e.contains("buffer_len"), "{e}");
 }
+
+/// The realtime driver's stand and the flight share one device ([`LinuxIo::share`]): the
+/// stand publishes the real IMU's newest scan (stamped 0, the driver restamps it) without
+/// fixing the epoch, never drives the motors, and the flight's first sense takes the epoch
+/// from the clock then (scans from before it are dropped).
+#[test]
+fn stand_and_flight_share_the_device() {
+    let d = tree_dir();
+    let tree = build_tree(d.path());
+    let cfg = linux_config(d.path(), 0.0);
+    let io = LinuxIo::open(cfg.io.linux.as_ref().unwrap(), 1_000_000, EmulatedSysfs::new())
+        .unwrap();
+    let (mut flight, mut stand) = io.share();
+    let w = IioFrameWriter::new(&tree, 0).unwrap();
+    let scan = |ts: f64, gz: f64| {
+        let mut v = BTreeMap::new();
+        v.insert("accel_z".to_string(), 9.81);
+        v.insert("anglvel_z".to_string(), gz);
+        v.insert("timestamp".to_string(), ts);
+        w.encode(&v)
+    };
+    let now = kestrel_bus::now_ns() as f64;
+    w.push(&[scan(now - 2e6, 0.1), scan(now - 1e6, 0.2)]).unwrap();
+    let (truth, s) = stand.sense();
+    let s = s.unwrap();
+    assert_eq!(s.header.stamp_ns, 0);
+    assert!((s.angular_rate_rps[2] + 0.2).abs() <= GYRO_SCALE, "newest scan: {s:?}");
+    assert_eq!(truth.armed, 0);
+    stand.apply(&armed_cmd(1, [6.0; 4]));
+    stand.step();
+    assert_eq!(duties(&tree), ["1000000", "1000000", "1000000", "1000000"]);
+    // A scan from before the flight's clock starts, then one after.
+    w.push(&[scan(now - 0.5e6, 0.3)]).unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(2));
+    let (_, s) = flight.sense();
+    assert!(s.is_none());
+    assert_eq!(flight.counters().before_epoch, 1);
+    flight.step();
+    w.push(&[scan(kestrel_bus::now_ns() as f64, 0.4)]).unwrap();
+    let (_, s) = flight.sense();
+    let s = s.unwrap();
+    assert!(s.header.stamp_ns <= 1_000_000 && s.publish_ns == 1_000_000, "{s:?}");
+    assert_eq!(flight.fault(), None);
+}

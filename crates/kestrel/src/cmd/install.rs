@@ -284,11 +284,17 @@ pub fn run(args: &InstallArgs) -> anyhow::Result<()> {
         ))
         .into());
     }
+    // The io unit's ExecStopPost= reads %i.hw.toml: the --hardware file, or else (with
+    // io.backend = "linux") a copy of the stack config itself, whose [io.linux] it takes.
     let hw_text = match &args.hardware {
         Some(h) => {
-            kestrel_hw::load_hardware_file(h).map_err(|e| UsageError(format!("{e}")))?;
+            super::preflight::load_linux_io(h)?;
             Some(std::fs::read(h).with_context(|| format!("cannot read {}", h.display()))?)
         }
+        None if cfg.io.linux.is_some() => Some(
+            std::fs::read(&args.config)
+                .with_context(|| format!("cannot read {}", args.config.display()))?,
+        ),
         None => None,
     };
     let bin = match &args.bin {

@@ -31,7 +31,8 @@ pub const CONFIRM_PHRASE: &str = "props off";
 /// Arguments of `kestrel motor-test`.
 #[derive(Debug, clap::Args)]
 pub struct MotorTestArgs {
-    /// Hardware file with `[io.linux]` (see kestrel-hw's config docs).
+    /// Hardware file with `[io.linux]` (see kestrel-hw's config docs), or the stack
+    /// configuration with `[io] backend = "linux"` and its `[io.linux]`.
     #[arg(long, value_name = "FILE")]
     pub hardware: PathBuf,
     /// Only this motor (0-3, mixer order). Default: each in turn.
@@ -82,8 +83,7 @@ fn confirm() -> anyhow::Result<()> {
 /// # Errors
 /// A bad hardware file or argument, no confirmation, or a device error (named by path).
 pub fn run(args: &MotorTestArgs) -> anyhow::Result<()> {
-    let cfg =
-        kestrel_hw::load_hardware_file(&args.hardware).map_err(|e| UsageError(e.to_string()))?;
+    let cfg = super::preflight::load_linux_io(&args.hardware)?;
     let pwm = &cfg.pwm;
     if args.safe {
         let done = force_safe(pwm, &cfg.device_root, &KernelSysfs)?;

@@ -795,6 +795,29 @@ pub fn render(origin: &str, items: &[Item], go: bool) -> String {
     o
 }
 
+/// The `[io.linux]` tables of `path`: a hardware file (only `[io.linux]`, see
+/// `kestrel_hw::config`) or a whole stack configuration with `[io] backend =
+/// "linux"` (for `--hardware F` of preflight, motor-test and install).
+///
+/// # Errors
+/// Neither parses with `[io.linux]`: the hardware file's error (naming the field), plus
+/// the stack config's when that parsed but has no `[io.linux]`.
+pub fn load_linux_io(path: &Path) -> anyhow::Result<kestrel_hw::LinuxIoConfig> {
+    match kestrel_hw::load_hardware_file(path) {
+        Ok(c) => Ok(c),
+        Err(hw_err) => match kestrel_config::load(path) {
+            Ok(cfg) => cfg.io.linux.ok_or_else(|| {
+                crate::UsageError(format!(
+                    "{}: a stack configuration without [io.linux] (set io.backend = \"linux\" and add the [io.linux] tables)",
+                    path.display()
+                ))
+                .into()
+            }),
+            Err(_) => Err(crate::UsageError(hw_err.to_string()).into()),
+        },
+    }
+}
+
 /// `kestrel preflight`; returns whether every required item is go.
 ///
 /// # Errors
@@ -802,11 +825,10 @@ pub fn render(origin: &str, items: &[Item], go: bool) -> String {
 pub fn run(args: &PreflightArgs) -> anyhow::Result<bool> {
     let origin = args.config.display().to_string();
     let cfg = kestrel_config::load(&args.config)?;
+    // --hardware F wins; else the stack config's own [io.linux] (io.backend = "linux").
     let hw = match &args.hardware {
-        Some(h) => {
-            Some(kestrel_hw::load_hardware_file(h).map_err(|e| crate::UsageError(e.to_string()))?)
-        }
-        None => None,
+        Some(h) => Some(load_linux_io(h)?),
+        None => cfg.io.linux.clone(),
     };
     let items = check_all(&cfg, hw.as_ref());
     let go = items.iter().all(|i| i.status != Status::NoGo);

@@ -14,6 +14,15 @@
 //!
 //! Adding an io backend: implement [`kestrel_nodes::IoBackend`] and add its
 //! arm to the `match` in [`run`] plus its `[io] backend` config value.
+//!
+//! Backends: `sim` ([`IoSim`], the vehicle on the stand is the same plant,
+//! never stepped, with a perfect IMU) and `linux` ([`kestrel_nodes::LinuxIo`]
+//! on the kernel's sysfs/devfs under `io.linux.device_root`: the motors go to
+//! the safe pulse when the devices are opened, the stand is the real IMU
+//! ([`kestrel_nodes::LinuxStand`]), and the motors go back to the safe pulse
+//! when io returns — at the end of the flight, on SIGTERM/SIGINT (the driver
+//! returns on `stopping`), on a fatal backend fault and on any error — as the
+//! backend is dropped).
 
 use super::Ctx;
 use crate::driver::ports::BusPorts;
@@ -24,6 +33,8 @@ use kestrel_bus::now_ns;
 use kestrel_nodes::graph::Node;
 use kestrel_nodes::tasks::IoTask;
 use kestrel_nodes::{IoBackend, IoSim};
+use kestrel_config::IoBackendKind;
+use kestrel_hw::sysfs::KernelSysfs;
 use kestrel_plant::ImuParams;
 
 /// Status period while idling after the flight, ms.
@@ -35,6 +46,16 @@ const IDLE_POLL_MS: u64 = 5;
 /// Parameter, bus or timeout errors.
 pub fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     let cfg = &ctx.cfg;
+    if cfg.io.backend == IoBackendKind::Linux {
+        let Some(linux) = cfg.io.linux.as_ref() else {
+            anyhow::bail!("io.backend = \"linux\" without [io.linux] (the config check refuses this)");
+        };
+        let backend = kestrel_nodes::LinuxIo::open(linux, cfg.step_ns(), KernelSysfs)
+            .context("io: opening the Linux hardware backend ([io.linux])")?;
+        let (backend, stand) = backend.share();
+        let io = IoTask::new(backend, cfg);
+        return fly(ctx, io, stand);
+    }
     let backend = IoSim::new(cfg.plant_params(), cfg.initial_state(), cfg.imu_params())
         .context("io: invalid plant parameters")?;
     // The vehicle on the stand: the same plant, never stepped, perfect IMU.
