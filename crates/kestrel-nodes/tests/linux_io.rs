@@ -811,3 +811,14 @@ fn stand_and_flight_share_the_device() {
     assert!(s.header.stamp_ns <= 1_000_000 && s.publish_ns == 1_000_000, "{s:?}");
     assert_eq!(flight.fault(), None);
 }
+
+/// deploy/hardware/board.toml (the stack config of a board with the linux backend) parses
+/// and validates, and its `[io.linux]` is the one of deploy/hardware/example.hw.toml.
+#[test]
+fn the_board_example_config_parses_and_matches_the_hardware_file() {
+    let deploy = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../deploy/hardware");
+    let cfg = kestrel_config::load(deploy.join("board.toml")).unwrap();
+    assert_eq!(cfg.io.backend, kestrel_config::IoBackendKind::Linux);
+    let hw = kestrel_hw::load_hardware_file(&deploy.join("example.hw.toml")).unwrap();
+    assert_eq!(cfg.io.linux.as_ref(), Some(&hw));
+}
