@@ -204,21 +204,33 @@ impl TrajectoryRecorder {
     }
 
     /// A new true state (every plant tick).
+    ///
+    /// A truth without ground truth (the hardware backend's, see
+    /// [`crate::has_ground_truth`]) records its time, rotor thrusts and
+    /// `armed`; its state columns are NaN and it sets no error norm or settle time.
     pub fn on_truth(&mut self, truth: &PlantTruth) {
         self.complete_pending();
+        let ground_truth = crate::has_ground_truth(truth);
         let t_ns = truth.header.stamp_ns;
         let p = truth.position_m;
-        let xi = Vector3::new(p[0], p[1], p[2]) - self.chi_d_m;
+        let xi = if ground_truth {
+            Vector3::new(p[0], p[1], p[2]) - self.chi_d_m
+        } else {
+            Vector3::repeat(f64::NAN)
+        };
         let err = xi.norm();
         let t_s = ns_to_s(t_ns);
-        if err < SETTLE_THRESHOLD_M {
+        if !ground_truth {
+            self.below_since_s = None;
+        } else if err < SETTLE_THRESHOLD_M {
             if self.below_since_s.is_none() {
                 self.below_since_s = Some(t_s);
             }
         } else {
             self.below_since_s = None;
         }
-        while self.error_marks_done < ERROR_MARKS_NS.len()
+        while ground_truth
+            && self.error_marks_done < ERROR_MARKS_NS.len()
             && t_ns >= ERROR_MARKS_NS[self.error_marks_done]
         {
             let n = &mut self.summary.position_error_norm_m;
@@ -238,12 +250,24 @@ impl TrajectoryRecorder {
             self.pending = Some(TrajectoryRow {
                 t_s,
                 xi_m: [xi.x, xi.y, xi.z],
-                euler_deg: euler_deg(&rotation_of_quaternion(&truth.quaternion_wxyz)),
+                euler_deg: if ground_truth {
+                    euler_deg(&rotation_of_quaternion(&truth.quaternion_wxyz))
+                } else {
+                    [f64::NAN; 3]
+                },
                 euler_d_deg: [f64::NAN; 3],
                 thrust_n: f64::NAN,
                 torque_nm: [f64::NAN; 3],
-                velocity_mps: truth.velocity_mps,
-                angular_rate_rps: truth.angular_rate_rps,
+                velocity_mps: if ground_truth {
+                    truth.velocity_mps
+                } else {
+                    [f64::NAN; 3]
+                },
+                angular_rate_rps: if ground_truth {
+                    truth.angular_rate_rps
+                } else {
+                    [f64::NAN; 3]
+                },
                 rotor_thrust_n: truth.rotor_thrust_n,
                 armed: truth.armed,
             });
@@ -273,7 +297,22 @@ impl TrajectoryRecorder {
     /// [`TrajectoryRecorder::finish`].
     pub fn summary_so_far(&self) -> Summary {
         let mut s = self.summary;
-        if let Some(t) = self.last_truth {
+        if let Some(t) = self.last_truth
+            && !crate::has_ground_truth(&t)
+        {
+            // Hardware: no final state to report.
+            s.duration_s = ns_to_s(t.header.stamp_ns);
+            s.final_position_error_norm_m = f64::NAN;
+            s.settle_time_s = None;
+            s.final_state = FinalState {
+                t_s: ns_to_s(t.header.stamp_ns),
+                position_m: [f64::NAN; 3],
+                position_error_m: [f64::NAN; 3],
+                velocity_mps: [f64::NAN; 3],
+                euler_deg: [f64::NAN; 3],
+                angular_rate_rps: [f64::NAN; 3],
+            };
+        } else if let Some(t) = self.last_truth {
             let p = t.position_m;
             let xi = Vector3::new(p[0], p[1], p[2]) - self.chi_d_m;
             s.duration_s = ns_to_s(t.header.stamp_ns);

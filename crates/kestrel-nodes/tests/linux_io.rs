@@ -822,3 +822,48 @@ fn the_board_example_config_parses_and_matches_the_hardware_file() {
     let hw = kestrel_hw::load_hardware_file(&deploy.join("example.hw.toml")).unwrap();
     assert_eq!(cfg.io.linux.as_ref(), Some(&hw));
 }
+
+/// The flight log's trajectory rows and summary do not misread the hardware backend's
+/// `PlantTruth` (no ground truth) as a state: state columns NaN, no error norms or settle
+/// time; the rotor thrusts and `armed` (real) are recorded. A sim truth is ground truth.
+#[test]
+fn recorder_does_not_read_the_hardware_truth_as_a_state() {
+    let d = tree_dir();
+    let tree = build_tree(d.path());
+    let cfg = linux_config(d.path(), 0.0);
+    let mut io = LinuxIo::open(cfg.io.linux.as_ref().unwrap(), cfg.step_ns(), EmulatedSysfs::new())
+        .unwrap();
+    io.set_epoch_ns(0);
+    let w = IioFrameWriter::new(&tree, 0).unwrap();
+    let mut rec = kestrel_nodes::TrajectoryRecorder::for_config(&cfg);
+    for k in 0..6000u64 {
+        let mut v = BTreeMap::new();
+        v.insert("accel_z".to_string(), 9.81);
+        v.insert("timestamp".to_string(), (k * 1_000_000) as f64);
+        w.push(&[w.encode(&v)]).unwrap();
+        let (truth, s) = io.sense();
+        assert!(s.is_some());
+        rec.on_truth(&truth);
+        io.apply(&armed_cmd(k + 1, [6.0; 4]));
+        io.step();
+    }
+    rec.finish();
+    let s = rec.summary();
+    assert_eq!(s.position_error_norm_m.at_5_s, None);
+    assert!(s.final_position_error_norm_m.is_nan() && s.settle_time_s.is_none());
+    assert!(s.final_state.position_m.iter().all(|v| v.is_nan()));
+    let rows = rec.rows();
+    assert!(rows.len() >= 599);
+    let last = rows.last().unwrap();
+    assert!(last.xi_m.iter().chain(&last.euler_deg).all(|v| v.is_nan()));
+    assert_eq!((last.rotor_thrust_n, last.armed), ([6.0; 4], 1));
+    let sim_truth = kestrel_nodes::IoSim::new(
+        cfg.plant_params(),
+        cfg.initial_state(),
+        cfg.imu_params(),
+    )
+    .unwrap()
+    .sense()
+    .0;
+    assert!(has_ground_truth(&sim_truth));
+}

@@ -97,9 +97,9 @@ impl Live {
         self.lost_by_topic.iter().map(|(_, n)| n).sum()
     }
 
-    /// ‖χ − χd‖ of the newest truth, m.
+    /// ‖χ − χd‖ of the newest truth, m (`None` without ground truth: hardware).
     pub fn error_norm(&self) -> Option<f64> {
-        let t = self.newest_truth?;
+        let t = self.newest_truth.filter(kestrel_nodes::has_ground_truth)?;
         let d = self.chi_d;
         Some(
             ((t.position_m[0] - d[0]).powi(2)

@@ -14,7 +14,9 @@
 //!
 //! Reported state (inertial NED = Kestrel's frame, body FRD): position,
 //! velocity, attitude and rate of `PlantTruth` (the io process's state: truth
-//! in simulation); armed = `ActuatorCommand.armed`; HEARTBEAT `custom_mode` =
+//! in simulation; with the hardware backend, whose `PlantTruth` has no state,
+//! the attitude and rate the attitude law used — `ActuatorCommand` — and the
+//! newest pose's position, velocity zero); armed = `ActuatorCommand.armed`; HEARTBEAT `custom_mode` =
 //! the worst `kestrel_bus::msg::mode` of the flight processes (FAILSAFE
 //! wins); SYS_STATUS vision health = a pose seen within [`VISION_OK_NS`] and
 //! vision not in FAILSAFE.
@@ -127,6 +129,7 @@ pub fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
         ..TelemetryInput::default()
     };
     let mut have_state = false;
+    let mut hardware = false;
     let mut last_pose_ns: Option<u64> = None;
     // Per flight process: last mode and failsafe count seen (for STATUSTEXT).
     let mut modes = [mode::STARTING; 4];
@@ -140,6 +143,12 @@ pub fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
         }
         let now = now_ns();
         while let Some(t) = truth.receive()? {
+            // Hardware (io.backend = "linux") has no ground truth: its PlantTruth carries
+            // no state (all-zero quaternion); report the estimate and the poses instead.
+            hardware = !kestrel_nodes::has_ground_truth(&t);
+            if hardware {
+                continue;
+            }
             input.position_m = t.position_m;
             input.velocity_mps = t.velocity_mps;
             input.quaternion_wxyz = t.quaternion_wxyz;
@@ -148,9 +157,17 @@ pub fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
         }
         while let Some(c) = command.receive()? {
             input.armed = c.armed != 0;
+            if hardware && c.attitude_wxyz.iter().any(|v| *v != 0.0) {
+                input.quaternion_wxyz = c.attitude_wxyz;
+                input.angular_rate_rps = c.angular_rate_rps;
+                have_state = true;
+            }
         }
         while let Some(p) = pose.receive()? {
             last_pose_ns = Some(p.receive_ns.max(p.header.stamp_ns));
+            if hardware {
+                input.position_m = p.position_m;
+            }
         }
         while let Some(a) = applied.receive()? {
             yaw_d = a.yaw_rad;
