@@ -245,7 +245,9 @@ impl LinuxIo {
         }
         let in_range = |v: &[f64; 3], max: f64| v.iter().all(|x| x.is_finite() && x.abs() <= max);
         let mag_ok = r.magn_t.is_none_or(|m| m.iter().all(|x| x.is_finite()));
-        if !(in_range(&r.gyro_rps, MAX_GYRO_RPS) && in_range(&r.accel_mps2, MAX_ACCEL_MPS2) && mag_ok)
+        if !(in_range(&r.gyro_rps, MAX_GYRO_RPS)
+            && in_range(&r.accel_mps2, MAX_ACCEL_MPS2)
+            && mag_ok)
         {
             self.counters.rejected += 1;
             self.push_fault(BackendFaultKind::SensorRejected, false);
@@ -326,8 +328,9 @@ impl LinuxIo {
                 match self.imu.read() {
                     Ok(Some(r)) => {
                         self.counters.scans += 1;
-                        let in_range =
-                            |v: &[f64; 3], max: f64| v.iter().all(|x| x.is_finite() && x.abs() <= max);
+                        let in_range = |v: &[f64; 3], max: f64| {
+                            v.iter().all(|x| x.is_finite() && x.abs() <= max)
+                        };
                         if in_range(&r.gyro_rps, MAX_GYRO_RPS)
                             && in_range(&r.accel_mps2, MAX_ACCEL_MPS2)
                         {
@@ -411,9 +414,9 @@ impl LinuxIo {
 impl IoBackend for LinuxIo {
     fn sense(&mut self) -> (PlantTruth, Option<ImuSample>) {
         let now_t = self.tick * self.step_ns;
-        let epoch = *self.epoch_ns.get_or_insert_with(|| {
-            kestrel_bus::now_ns() as i64 - (now_t as i64)
-        });
+        let epoch = *self
+            .epoch_ns
+            .get_or_insert_with(|| kestrel_bus::now_ns() as i64 - (now_t as i64));
         let mut newest = None;
         if !self.lost {
             for _ in 0..MAX_SCANS_PER_SENSE {

@@ -362,7 +362,12 @@ struct Flight {
 }
 
 /// Fly `cfg` (linux backend on the tree at its device_root) for `ticks` ticks in process.
-fn fly_linux(cfg: &StackConfig, tree: EmulatedTree, ticks: u64, imu_stops_at: Option<u64>) -> Flight {
+fn fly_linux(
+    cfg: &StackConfig,
+    tree: EmulatedTree,
+    ticks: u64,
+    imu_stops_at: Option<u64>,
+) -> Flight {
     let step_ns = cfg.step_ns();
     let sysfs = EmulatedSysfs::new();
     let mut io = LinuxIo::open(cfg.io.linux.as_ref().unwrap(), step_ns, sysfs).unwrap();
@@ -475,7 +480,12 @@ fn paper_scenario_through_the_emulated_devices_converges_like_the_sim_backend() 
     assert!(max_diff_after_10s < 0.05, "{max_diff_after_10s} m");
     // The motors were driven (armed pulses above idle) and are safe after the drop.
     let w = f.world.borrow();
-    assert!(w.pulses_us.iter().skip(100).all(|p| p.iter().all(|u| *u > 1100.0)));
+    assert!(
+        w.pulses_us
+            .iter()
+            .skip(100)
+            .all(|p| p.iter().all(|u| *u > 1100.0))
+    );
     assert!(safe_everywhere(&w.tree));
 }
 
@@ -506,7 +516,12 @@ fn imu_that_stops_after_arming_is_a_failsafe_with_the_motors_safe() {
     // The last scan is of tick 1999; at tick 2019 the gap reaches 20 ms.
     assert_eq!(t_ns, 2019 * 1_000_000);
     let w = f.world.borrow();
-    assert!(w.pulses_us[..2000].iter().skip(100).all(|p| p.iter().all(|u| *u > 1100.0)));
+    assert!(
+        w.pulses_us[..2000]
+            .iter()
+            .skip(100)
+            .all(|p| p.iter().all(|u| *u > 1100.0))
+    );
     for (k, p) in w.pulses_us.iter().enumerate().skip(2019) {
         assert_eq!(*p, [1000.0; 4], "tick {k}");
     }
@@ -572,9 +587,18 @@ fn arming_sequence_thrust_map_and_safe_pulse_on_the_pwm_files() {
     assert_eq!(s.header.stamp_ns, 0, "stamp clamped to the tick's time");
     // body = (sensor y, sensor x, -sensor z), within one LSB
     let near = |a: [f64; 3], b: [f64; 3], lsb: f64| (0..3).all(|i| (a[i] - b[i]).abs() <= lsb);
-    assert!(near(s.angular_rate_rps, [-0.25, 0.5, -1.0], GYRO_SCALE), "{s:?}");
-    assert!(near(s.specific_force_mps2, [-0.2, 0.3, -9.81], ACCEL_SCALE), "{s:?}");
-    assert!(near(s.magnetic_field_gauss, [0.21, 0.0, 0.43], MAGN_SCALE), "{s:?}");
+    assert!(
+        near(s.angular_rate_rps, [-0.25, 0.5, -1.0], GYRO_SCALE),
+        "{s:?}"
+    );
+    assert!(
+        near(s.specific_force_mps2, [-0.2, 0.3, -9.81], ACCEL_SCALE),
+        "{s:?}"
+    );
+    assert!(
+        near(s.magnetic_field_gauss, [0.21, 0.0, 0.43], MAGN_SCALE),
+        "{s:?}"
+    );
     assert_eq!(s.fields_updated, kestrel_bus::msg::imu_fields::RAW_IMU);
 
     io.apply(&armed_cmd(1, [3.0, 6.0, 0.0, 12.0]));
@@ -662,7 +686,10 @@ fn bad_devices_are_refused_before_arming_naming_the_path() {
     tree.add_pwm_chip(1, 2).unwrap();
     let cfg = linux_config(d.path(), 0.0);
     let e = open_err(d.path(), &cfg, EmulatedSysfs::new());
-    assert!(e.contains("iio:device0") && e.contains("IIO device directory not found"), "{e}");
+    assert!(
+        e.contains("iio:device0") && e.contains("IIO device directory not found"),
+        "{e}"
+    );
     assert!(safe_everywhere(&tree), "{:?}", duties(&tree));
 
     // Wrong channel layout: no accel_z.
@@ -681,7 +708,10 @@ fn bad_devices_are_refused_before_arming_naming_the_path() {
     tree.add_pwm_chip(1, 2).unwrap();
     let cfg = linux_config(d.path(), 0.0);
     let e = open_err(d.path(), &cfg, EmulatedSysfs::new());
-    assert!(e.contains("scan_elements") && e.contains("no channel in_accel_z"), "{e}");
+    assert!(
+        e.contains("scan_elements") && e.contains("no channel in_accel_z"),
+        "{e}"
+    );
     assert!(safe_everywhere(&tree));
 
     // A scale that does not parse.
@@ -690,7 +720,10 @@ fn bad_devices_are_refused_before_arming_naming_the_path() {
     std::fs::write(tree.iio_dir(0).join("in_anglvel_scale"), "0.00106 rad/s\n").unwrap();
     let cfg = linux_config(d.path(), 0.0);
     let e = open_err(d.path(), &cfg, EmulatedSysfs::new());
-    assert!(e.contains("in_anglvel_scale") && e.contains("0.00106 rad/s"), "{e}");
+    assert!(
+        e.contains("in_anglvel_scale") && e.contains("0.00106 rad/s"),
+        "{e}"
+    );
 
     // A PWM channel that refuses values at open.
     let d = tree_dir();
@@ -706,7 +739,10 @@ fn bad_devices_are_refused_before_arming_naming_the_path() {
     .unwrap();
     sysfs.refuse(&tree.pwm_dir(1, 1).join("period"));
     let e = open_err(d.path(), &cfg, sysfs);
-    assert!(e.contains("pwmchip1/pwm1/period") && e.contains("refused"), "{e}");
+    assert!(
+        e.contains("pwmchip1/pwm1/period") && e.contains("refused"),
+        "{e}"
+    );
     for (c, ch) in &WIRING[..2] {
         assert_eq!(tree.pwm_attr(*c, *ch, "duty_cycle"), "1000000");
     }
@@ -717,7 +753,10 @@ fn bad_devices_are_refused_before_arming_naming_the_path() {
     let mut cfg = linux_config(d.path(), 0.0);
     cfg.io.linux.as_mut().unwrap().pwm.motors[2].channel = 7;
     let e = open_err(d.path(), &cfg, EmulatedSysfs::new());
-    assert!(e.contains("io.linux.pwm.motors[2].channel") && e.contains("npwm"), "{e}");
+    assert!(
+        e.contains("io.linux.pwm.motors[2].channel") && e.contains("npwm"),
+        "{e}"
+    );
     let _ = tree;
 }
 
@@ -732,7 +771,10 @@ fn linux_backend_config_rules_name_the_field() {
     let err = |text: &str| kestrel_config::parse(text, "t").unwrap_err().to_string();
     // backend linux, no table
     let e = err(&format!("{base}\n[io]\nbackend = \"linux\"\n"));
-    assert!(e.contains("io.linux = absent") && e.contains("required"), "{e}");
+    assert!(
+        e.contains("io.linux = absent") && e.contains("required"),
+        "{e}"
+    );
     // table without the backend
     let tables = linux_tables(d.path(), 0.0).replace("backend = \"linux\"\n", "");
     let e = err(&format!("{base}\n{tables}"));
@@ -741,7 +783,10 @@ fn linux_backend_config_rules_name_the_field() {
     let mut c = good.clone();
     c.vision.source = kestrel_config::VisionSource::Sim;
     let e = c.validate().unwrap_err().to_string();
-    assert!(e.starts_with("vision.source") && e.contains("mavlink"), "{e}");
+    assert!(
+        e.starts_with("vision.source") && e.contains("mavlink"),
+        "{e}"
+    );
     let mut c = good.clone();
     c.stack.timing = kestrel_config::Timing::Lockstep;
     // (with MAVLink poses the [vision] rules refuse lockstep first; either way: realtime)
@@ -777,8 +822,12 @@ fn stand_and_flight_share_the_device() {
     let d = tree_dir();
     let tree = build_tree(d.path());
     let cfg = linux_config(d.path(), 0.0);
-    let io = LinuxIo::open(cfg.io.linux.as_ref().unwrap(), 1_000_000, EmulatedSysfs::new())
-        .unwrap();
+    let io = LinuxIo::open(
+        cfg.io.linux.as_ref().unwrap(),
+        1_000_000,
+        EmulatedSysfs::new(),
+    )
+    .unwrap();
     let (mut flight, mut stand) = io.share();
     let w = IioFrameWriter::new(&tree, 0).unwrap();
     let scan = |ts: f64, gz: f64| {
@@ -789,11 +838,15 @@ fn stand_and_flight_share_the_device() {
         w.encode(&v)
     };
     let now = kestrel_bus::now_ns() as f64;
-    w.push(&[scan(now - 2e6, 0.1), scan(now - 1e6, 0.2)]).unwrap();
+    w.push(&[scan(now - 2e6, 0.1), scan(now - 1e6, 0.2)])
+        .unwrap();
     let (truth, s) = stand.sense();
     let s = s.unwrap();
     assert_eq!(s.header.stamp_ns, 0);
-    assert!((s.angular_rate_rps[2] + 0.2).abs() <= GYRO_SCALE, "newest scan: {s:?}");
+    assert!(
+        (s.angular_rate_rps[2] + 0.2).abs() <= GYRO_SCALE,
+        "newest scan: {s:?}"
+    );
     assert_eq!(truth.armed, 0);
     stand.apply(&armed_cmd(1, [6.0; 4]));
     stand.step();
@@ -808,7 +861,10 @@ fn stand_and_flight_share_the_device() {
     w.push(&[scan(kestrel_bus::now_ns() as f64, 0.4)]).unwrap();
     let (_, s) = flight.sense();
     let s = s.unwrap();
-    assert!(s.header.stamp_ns <= 1_000_000 && s.publish_ns == 1_000_000, "{s:?}");
+    assert!(
+        s.header.stamp_ns <= 1_000_000 && s.publish_ns == 1_000_000,
+        "{s:?}"
+    );
     assert_eq!(flight.fault(), None);
 }
 
@@ -831,8 +887,12 @@ fn recorder_does_not_read_the_hardware_truth_as_a_state() {
     let d = tree_dir();
     let tree = build_tree(d.path());
     let cfg = linux_config(d.path(), 0.0);
-    let mut io = LinuxIo::open(cfg.io.linux.as_ref().unwrap(), cfg.step_ns(), EmulatedSysfs::new())
-        .unwrap();
+    let mut io = LinuxIo::open(
+        cfg.io.linux.as_ref().unwrap(),
+        cfg.step_ns(),
+        EmulatedSysfs::new(),
+    )
+    .unwrap();
     io.set_epoch_ns(0);
     let w = IioFrameWriter::new(&tree, 0).unwrap();
     let mut rec = kestrel_nodes::TrajectoryRecorder::for_config(&cfg);
@@ -857,13 +917,42 @@ fn recorder_does_not_read_the_hardware_truth_as_a_state() {
     let last = rows.last().unwrap();
     assert!(last.xi_m.iter().chain(&last.euler_deg).all(|v| v.is_nan()));
     assert_eq!((last.rotor_thrust_n, last.armed), ([6.0; 4], 1));
-    let sim_truth = kestrel_nodes::IoSim::new(
-        cfg.plant_params(),
-        cfg.initial_state(),
-        cfg.imu_params(),
-    )
-    .unwrap()
-    .sense()
-    .0;
+    let sim_truth =
+        kestrel_nodes::IoSim::new(cfg.plant_params(), cfg.initial_state(), cfg.imu_params())
+            .unwrap()
+            .sense()
+            .0;
     assert!(has_ground_truth(&sim_truth));
+}
+
+/// A read from the IIO character device that fails (here: the node is a directory, so
+/// `read(2)` answers EISDIR) is a fatal `Device{errno}` fault: motors to the safe pulse
+/// at once, no sample published, later armed commands ignored.
+#[test]
+fn failing_iio_read_is_a_fatal_device_fault_with_the_motors_safe() {
+    let d = tree_dir();
+    let tree = build_tree(d.path());
+    let dev = tree.root().join("dev/iio:device0");
+    std::fs::remove_file(&dev).unwrap();
+    std::fs::create_dir(&dev).unwrap();
+    let cfg = linux_config(d.path(), 0.0);
+    let mut io = LinuxIo::open(
+        cfg.io.linux.as_ref().unwrap(),
+        1_000_000,
+        EmulatedSysfs::new(),
+    )
+    .unwrap();
+    io.set_epoch_ns(0);
+    io.apply(&armed_cmd(1, [6.0; 4]));
+    io.step();
+    assert_eq!(duties(&tree), ["1600000", "1600000", "1600000", "1600000"]);
+    let (_, s) = io.sense();
+    assert!(s.is_none());
+    let f = io.fault().unwrap();
+    assert!(f.fatal);
+    assert_eq!(f.kind, BackendFaultKind::Device { errno: 21 }); // EISDIR
+    assert_eq!(duties(&tree), ["1000000", "1000000", "1000000", "1000000"]);
+    io.apply(&armed_cmd(2, [6.0; 4]));
+    io.step();
+    assert_eq!(duties(&tree), ["1000000", "1000000", "1000000", "1000000"]);
 }

@@ -44,7 +44,10 @@ fn config(dir: &Path, root: &Path, device: &str) -> std::path::PathBuf {
             "device_root = \"/\"",
             &format!("device_root = \"{}\"", root.display()),
         )
-        .replace("device = \"iio:device0\"", &format!("device = \"{device}\""))
+        .replace(
+            "device = \"iio:device0\"",
+            &format!("device = \"{device}\""),
+        )
         .replace(
             "instance = \"kestrel-board\"",
             &format!(
@@ -100,7 +103,12 @@ fn io_process_opens_the_devices_and_puts_the_safe_pulse_back_on_sigterm() {
     let cfg = config(d.path(), &root, "iio:device0");
     let mut child = spawn_io(&cfg);
     let iio_enable = t.iio_dir(0).join("buffer/enable");
-    let read = |p: &Path| std::fs::read_to_string(p).unwrap_or_default().trim().to_string();
+    let read = |p: &Path| {
+        std::fs::read_to_string(p)
+            .unwrap_or_default()
+            .trim()
+            .to_string()
+    };
     // Bounded wait until io has opened the devices.
     let deadline = Instant::now() + Duration::from_secs(30);
     while !(read(&iio_enable) == "1"
@@ -118,19 +126,32 @@ fn io_process_opens_the_devices_and_puts_the_safe_pulse_back_on_sigterm() {
     }
     assert_eq!(read(&t.iio_dir(0).join("scan_elements/in_temp_en")), "0");
     assert_eq!(read(&t.iio_dir(0).join("scan_elements/in_accel_x_en")), "1");
-    assert_eq!(read(&t.iio_dir(0).join("current_timestamp_clock")), "monotonic");
+    assert_eq!(
+        read(&t.iio_dir(0).join("current_timestamp_clock")),
+        "monotonic"
+    );
     // A pulse left on the channels (as after a flight): SIGTERM must replace it.
     for ch in 0..4 {
         std::fs::write(t.pwm_dir(0, ch).join("duty_cycle"), "1500000\n").unwrap();
     }
     let pid = child.id().to_string();
-    assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
+    assert!(
+        Command::new("kill")
+            .args(["-TERM", &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
     let status = wait_exit(&mut child, Duration::from_secs(20));
     let err = stderr_of(&mut child);
     eprintln!("io after SIGTERM: {status}; stderr: {err}");
     assert!(!err.contains("panicked"), "{err}");
     for ch in 0..4 {
-        assert_eq!(t.pwm_attr(0, ch, "duty_cycle"), "1000000", "ch {ch} ({status}): {err}");
+        assert_eq!(
+            t.pwm_attr(0, ch, "duty_cycle"),
+            "1000000",
+            "ch {ch} ({status}): {err}"
+        );
     }
     assert_eq!(read(&iio_enable), "0", "IIO buffer left enabled: {err}");
 }

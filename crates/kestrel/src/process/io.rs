@@ -30,11 +30,11 @@ use crate::driver::{lockstep, realtime};
 use anyhow::Context;
 use kestrel_bus::msg::mode;
 use kestrel_bus::now_ns;
+use kestrel_config::IoBackendKind;
+use kestrel_hw::sysfs::KernelSysfs;
 use kestrel_nodes::graph::Node;
 use kestrel_nodes::tasks::IoTask;
 use kestrel_nodes::{IoBackend, IoSim};
-use kestrel_config::IoBackendKind;
-use kestrel_hw::sysfs::KernelSysfs;
 use kestrel_plant::ImuParams;
 
 /// Status period while idling after the flight, ms.
@@ -48,7 +48,9 @@ pub fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     let cfg = &ctx.cfg;
     if cfg.io.backend == IoBackendKind::Linux {
         let Some(linux) = cfg.io.linux.as_ref() else {
-            anyhow::bail!("io.backend = \"linux\" without [io.linux] (the config check refuses this)");
+            anyhow::bail!(
+                "io.backend = \"linux\" without [io.linux] (the config check refuses this)"
+            );
         };
         let backend = kestrel_nodes::LinuxIo::open(linux, cfg.step_ns(), KernelSysfs)
             .context("io: opening the Linux hardware backend ([io.linux])")?;
