@@ -176,3 +176,86 @@ fn io_process_with_a_missing_imu_ends_at_start_naming_the_path() {
         assert_eq!(t.pwm_attr(0, ch, "duty_cycle"), "1000000");
     }
 }
+
+/// The stack config's own `[io.linux]` serves `preflight` (no `--hardware`: the IMU and PWM
+/// items are checked on the tree, go) and `install` (no `--hardware`: io's unit still gets
+/// the `ExecStopPost=` safe pulse, reading a copy of the stack config that `motor-test
+/// --safe --hardware` accepts).
+#[test]
+fn preflight_and_install_take_io_linux_from_the_stack_config() {
+    let d = tempfile::tempdir().unwrap();
+    let root = d.path().join("root");
+    let _t = tree(&root);
+    let cfg = config(d.path(), &root, "iio:device0");
+    let bin = env!("CARGO_BIN_EXE_kestrel");
+    let out = Command::new(bin)
+        .args(["preflight", "--json", "-", "--config"])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!("{e}: {}", String::from_utf8_lossy(&out.stderr));
+    });
+    for id in ["imu_device", "pwm_channels"] {
+        let item = json["items"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|i| i["id"] == id)
+            .unwrap_or_else(|| panic!("{id} missing: {json}"));
+        assert_eq!(item["status"], "go", "{item}");
+    }
+    let prefix = d.path().join("image");
+    let out = Command::new(bin)
+        .args(["install", "--systemd", "--config"])
+        .arg(&cfg)
+        .arg("--prefix")
+        .arg(&prefix)
+        .args(["--bin", bin])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let units = prefix.join("etc/systemd/system");
+    let io_unit: String = std::fs::read_dir(&units)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with("kestrel-io@"))
+        .flat_map(|e| {
+            let p = e.path();
+            if p.is_dir() {
+                std::fs::read_dir(&p)
+                    .unwrap()
+                    .flatten()
+                    .map(|f| std::fs::read_to_string(f.path()).unwrap())
+                    .collect::<Vec<_>>()
+            } else {
+                vec![std::fs::read_to_string(&p).unwrap()]
+            }
+        })
+        .collect();
+    assert!(
+        io_unit.contains("motor-test --hardware") && io_unit.contains("--safe"),
+        "{io_unit}"
+    );
+    let hw_copy = std::fs::read_dir(prefix.join("etc/kestrel"))
+        .unwrap()
+        .flatten()
+        .find(|e| e.file_name().to_string_lossy().ends_with(".hw.toml"))
+        .unwrap()
+        .path();
+    // The copy is the stack config, and motor-test --safe takes its [io.linux].
+    let out = Command::new(bin)
+        .args(["motor-test", "--safe", "--hardware"])
+        .arg(&hw_copy)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
