@@ -101,7 +101,9 @@ pub struct LinuxIo {
     tick: u64,
     epoch_ns: Option<i64>,
     gap_timeout_ns: u64,
+    /// Stack time of the newest accepted scan (its mapped IIO stamp), ns.
     last_rx_ns: u64,
+    /// Mapped (unclamped) stamp of the newest accepted scan, ns.
     last_stamp_ns: Option<u64>,
     latched: ActuatorCommand,
     pending: bool,
@@ -230,12 +232,16 @@ impl LinuxIo {
             self.counters.before_epoch += 1;
             return None;
         }
-        let stamp = ((r.timestamp_ns - epoch) as u64).min(now_t);
+        // The time line is checked on the device's own stamps; only the published stamp
+        // is clamped to the tick (strictly increasing too: the tick and the mapped stamp
+        // both exceed the last published one).
+        let mapped = (r.timestamp_ns - epoch) as u64;
+        let stamp = mapped.min(now_t);
         if let Some(last) = self.last_stamp_ns
-            && stamp <= last
+            && mapped <= last
         {
             self.counters.rejected += 1;
-            let kind = if stamp == last {
+            let kind = if mapped == last {
                 BackendFaultKind::DuplicateStep
             } else {
                 BackendFaultKind::TimeBackwards
@@ -253,7 +259,12 @@ impl LinuxIo {
             self.push_fault(BackendFaultKind::SensorRejected, false);
             return None;
         }
-        self.last_stamp_ns = Some(stamp);
+        self.last_stamp_ns = Some(mapped);
+        // The gap is measured to the newest accepted scan's own stamp (not to the tick
+        // that read it): after a stall of io the driver runs the missed ticks back to
+        // back, the first one drains the scans of the whole stall, and the rest must not
+        // see a gap the IMU never had.
+        self.last_rx_ns = self.last_rx_ns.max(mapped);
         let mut sample = self.accept_unchecked(r, r.timestamp_ns - stamp as i64);
         sample.publish_ns = now_t;
         Some(sample)
@@ -444,9 +455,7 @@ impl IoBackend for LinuxIo {
                     }
                 }
             }
-            if newest.is_some() {
-                self.last_rx_ns = now_t;
-            } else if now_t.saturating_sub(self.last_rx_ns) >= self.gap_timeout_ns {
+            if newest.is_none() && now_t.saturating_sub(self.last_rx_ns) >= self.gap_timeout_ns {
                 let gap_ms = ((now_t - self.last_rx_ns) / 1_000_000).min(u64::from(u32::MAX));
                 self.fail(BackendFaultKind::SensorGap {
                     gap_ms: gap_ms as u32,

@@ -956,3 +956,119 @@ fn failing_iio_read_is_a_fatal_device_fault_with_the_motors_safe() {
     io.step();
     assert_eq!(duties(&tree), ["1000000", "1000000", "1000000", "1000000"]);
 }
+
+/// io stalls for 100 ms (5 × gap_timeout_ms) while the IMU keeps sampling: the realtime
+/// driver then runs the missed ticks back to back; the first drains the 100 queued scans
+/// (publishing the newest), and the rest must not report a sensor gap, because the gap is
+/// measured to the newest scan's stamp, not to the tick that read it. When the IMU really
+/// stops, the gap fires 20 ms after its last scan's stamp.
+#[test]
+fn a_stall_of_io_is_not_a_sensor_gap() {
+    let d = tree_dir();
+    let tree = build_tree(d.path());
+    let cfg = linux_config(d.path(), 0.0);
+    let mut io = LinuxIo::open(
+        cfg.io.linux.as_ref().unwrap(),
+        1_000_000,
+        EmulatedSysfs::new(),
+    )
+    .unwrap();
+    io.set_epoch_ns(0);
+    let w = IioFrameWriter::new(&tree, 0).unwrap();
+    let scan = |k: u64| {
+        let mut v = BTreeMap::new();
+        v.insert("accel_z".to_string(), 9.81);
+        v.insert("timestamp".to_string(), (k * 1_000_000) as f64);
+        w.encode(&v)
+    };
+    w.push(&[scan(0)]).unwrap();
+    assert!(io.sense().1.is_some());
+    io.step();
+    // The stall: scans 1..=100 arrive while io does not run.
+    w.push(&(1..=100).map(scan).collect::<Vec<_>>()).unwrap();
+    let mut published = 0;
+    for _ in 1..=100 {
+        published += u32::from(io.sense().1.is_some());
+        assert_eq!(io.fault(), None, "tick {}", io.tick());
+        io.step();
+    }
+    assert_eq!(published, 1);
+    assert_eq!(io.counters().superseded, 99);
+    // Now the IMU stops (last scan stamped 100 ms): the gap fires at tick 120.
+    loop {
+        io.sense();
+        if let Some(f) = io.fault() {
+            assert_eq!(f.kind, BackendFaultKind::SensorGap { gap_ms: 20 });
+            assert!(f.fatal);
+            assert_eq!(io.tick(), 120);
+            break;
+        }
+        io.step();
+        assert!(io.tick() <= 120);
+    }
+}
+
+/// Scans the stack must not use are dropped with a non-fatal fault each: a repeated stamp
+/// (`DuplicateStep`), a stamp older than the last (`TimeBackwards`), an accelerometer
+/// reading beyond 32 g (`SensorRejected`; the device here has a ±64 g range). The next good
+/// scan is published; the motors stay as commanded.
+#[test]
+fn duplicate_backward_and_out_of_range_scans_are_dropped_not_fatal() {
+    let d = tree_dir();
+    let tree = build_tree(d.path());
+    std::fs::write(tree.iio_dir(0).join("in_accel_scale"), "0.019153613\n").unwrap();
+    let cfg = linux_config(d.path(), 0.0);
+    let mut io = LinuxIo::open(
+        cfg.io.linux.as_ref().unwrap(),
+        1_000_000,
+        EmulatedSysfs::new(),
+    )
+    .unwrap();
+    io.set_epoch_ns(0);
+    io.apply(&armed_cmd(1, [6.0; 4]));
+    io.step();
+    let w = IioFrameWriter::new(&tree, 0).unwrap();
+    let scan = |t_ns: u64, az: f64| {
+        let mut v = BTreeMap::new();
+        v.insert("accel_z".to_string(), az);
+        v.insert("timestamp".to_string(), t_ns as f64);
+        w.encode(&v)
+    };
+    let mut tick = |scans: &[Vec<u8>]| {
+        w.push(scans).unwrap();
+        let (_, s) = io.sense();
+        let mut faults = Vec::new();
+        while let Some(f) = io.fault() {
+            faults.push(f);
+        }
+        io.step();
+        (s, faults)
+    };
+    let (s, f) = tick(&[scan(500_000, 9.8)]);
+    assert_eq!(s.unwrap().header.stamp_ns, 500_000);
+    assert!(f.is_empty());
+    let (s, f) = tick(&[scan(500_000, 9.8)]);
+    assert!(s.is_none());
+    assert_eq!(f.len(), 1);
+    assert_eq!(
+        (f[0].kind, f[0].fatal),
+        (BackendFaultKind::DuplicateStep, false)
+    );
+    let (s, f) = tick(&[scan(300_000, 9.8)]);
+    assert!(s.is_none());
+    assert_eq!(
+        (f[0].kind, f[0].fatal),
+        (BackendFaultKind::TimeBackwards, false)
+    );
+    let (s, f) = tick(&[scan(3_500_000, 400.0)]);
+    assert!(s.is_none());
+    assert_eq!(
+        (f[0].kind, f[0].fatal),
+        (BackendFaultKind::SensorRejected, false)
+    );
+    let (s, f) = tick(&[scan(4_500_000, 9.8)]);
+    assert_eq!(s.unwrap().header.stamp_ns, 4_500_000);
+    assert!(f.is_empty());
+    assert!(!io.is_lost());
+    assert_eq!(duties(&tree), ["1600000", "1600000", "1600000", "1600000"]);
+}
