@@ -38,8 +38,10 @@
 //! outputs once the safe pulse has been output for `io.linux.pwm.arm_delay_ms`
 //! (until then the safe pulse stays; the arming sequence), then maps
 //! `rotor_thrust_n` through the thrust curve and the motor map; a disarmed
-//! command puts every motor to the safe pulse. A fatal fault (IMU gap of
-//! `io.linux.imu.gap_timeout_ms`, a failed IIO read, a refused PWM write)
+//! command puts every motor to the safe pulse. A fatal fault (IMU gap: no
+//! accepted scan stamped within `io.linux.imu.gap_timeout_ms` before the tick —
+//! measured to the scans' own stamps, so a stall of io that the driver catches
+//! up is not a gap —, a failed IIO read, a refused PWM write)
 //! puts the safe pulse on every motor at once and for good. Dropping the
 //! backend (normal exit, the io process ending on SIGTERM, an unwinding
 //! panic) outputs the safe pulse too ([`kestrel_hw::pwm::EscOutputs`]'s
