@@ -186,6 +186,8 @@ pub struct TelemetryNode {
     descent_rate_mps: f64,
     input: TelemetryInput,
     have_state: bool,
+    /// io has no ground truth (hardware backend): state from the estimate and the poses.
+    hardware: bool,
     last_pose_ns: Option<u64>,
     modes: [u32; FLIGHT_PROCESSES],
     failsafes: [u64; FLIGHT_PROCESSES],
@@ -216,6 +218,7 @@ impl TelemetryNode {
                 ..TelemetryInput::default()
             },
             have_state: false,
+            hardware: false,
             last_pose_ns: None,
             modes: [mode::STARTING; FLIGHT_PROCESSES],
             failsafes: [0; FLIGHT_PROCESSES],
@@ -236,17 +239,31 @@ impl TelemetryNode {
 
     fn take_inputs(&mut self, inbox: &Mailbox, now: u64) {
         if let Some(t) = inbox.truth.last() {
-            self.input.position_m = t.position_m;
-            self.input.velocity_mps = t.velocity_mps;
-            self.input.quaternion_wxyz = t.quaternion_wxyz;
-            self.input.angular_rate_rps = t.angular_rate_rps;
-            self.have_state = true;
+            // Hardware (io.backend = "linux") has no ground truth: its
+            // PlantTruth carries no state (all-zero quaternion); report the
+            // estimate and the poses instead.
+            self.hardware = !kestrel_nodes::has_ground_truth(t);
+            if !self.hardware {
+                self.input.position_m = t.position_m;
+                self.input.velocity_mps = t.velocity_mps;
+                self.input.quaternion_wxyz = t.quaternion_wxyz;
+                self.input.angular_rate_rps = t.angular_rate_rps;
+                self.have_state = true;
+            }
         }
         if let Some(c) = inbox.command.last() {
             self.input.armed = c.armed != 0;
+            if self.hardware && c.attitude_wxyz.iter().any(|v| *v != 0.0) {
+                self.input.quaternion_wxyz = c.attitude_wxyz;
+                self.input.angular_rate_rps = c.angular_rate_rps;
+                self.have_state = true;
+            }
         }
         if let Some(p) = inbox.pose.last() {
             self.last_pose_ns = Some(p.receive_ns.max(p.header.stamp_ns));
+            if self.hardware {
+                self.input.position_m = p.position_m;
+            }
         }
         if let Some(a) = inbox.position_applied.last() {
             self.yaw_d = a.yaw_rad;

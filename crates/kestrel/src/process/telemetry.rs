@@ -16,7 +16,10 @@
 //!
 //! Reported state (inertial NED = Kestrel's frame, body FRD): position,
 //! velocity, attitude and rate of `PlantTruth` (the io process's state: truth
-//! in simulation); armed = `ActuatorCommand.armed`; HEARTBEAT `custom_mode` =
+//! in simulation; with the hardware backend, whose `PlantTruth` has no state,
+//! the attitude and rate the attitude law used — `ActuatorCommand` — and the
+//! newest pose's position, velocity zero); armed = `ActuatorCommand.armed`;
+//! HEARTBEAT `custom_mode` =
 //! the worst `kestrel_bus::msg::mode` of the flight processes (FAILSAFE
 //! wins); SYS_STATUS vision health = a pose seen within
 //! [`kestrel_mavlink::node::VISION_OK_NS`] and
