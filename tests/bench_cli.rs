@@ -69,6 +69,98 @@ fn check_counts(key: &str, run: &serde_json::Value, config: &serde_json::Value) 
     );
 }
 
+/// The stage breakdown of sensor→motor: every stage histogram is there and
+/// non-empty, the join found attitude's stamps for (nearly) every command io
+/// recorded, no joined sample disagrees on the shared stamps, and the
+/// per-sample stage sums are io's own sensor→motor values: recomputed here
+/// from the raw stamp logs (`stages.io.csv`, `stages.attitude.csv`), each
+/// joined sample's six stages are ≥ 0 and sum exactly to apply − measured,
+/// and the `stage.sum` histogram has one value per such sample.
+fn check_stages(key: &str, run: &serde_json::Value, hist: &Path) {
+    let h = &run["histograms"];
+    for name in [
+        "stage.sensor_to_io_publish",
+        "stage.io_publish_to_attitude_wake",
+        "stage.attitude_wake_to_law_done",
+        "stage.attitude_law_done_to_publish",
+        "stage.attitude_publish_to_io_wake",
+        "stage.io_wake_to_apply",
+        "stage.sum",
+    ] {
+        let s = &h[name];
+        assert!(
+            s["count"].as_u64().unwrap_or(0) > 0,
+            "runs[{key}].histograms.{name} missing or empty: {s}"
+        );
+        check_order(&format!("runs[{key}].{name}"), s);
+    }
+    let c = &run["stage_check"];
+    let n = |k: &str| {
+        c[k].as_u64()
+            .unwrap_or_else(|| panic!("runs[{key}].stage_check.{k} missing: {c}"))
+    };
+    let e2e = h["e2e.sensor_to_motor"]["count"].as_u64().unwrap();
+    assert_eq!(
+        n("io_samples"),
+        e2e,
+        "io logs one row per sensor→motor sample: {c}"
+    );
+    assert_eq!(n("mismatched"), 0, "{c}");
+    assert_eq!(n("out_of_order"), 0, "{c}");
+    assert_eq!(n("sum_mismatches"), 0, "{c}");
+    assert_eq!(n("overflow"), 0, "{c}");
+    assert!(
+        n("joined") as f64 >= 0.9 * e2e as f64,
+        "runs[{key}]: only {} of {e2e} commands joined: {c}",
+        n("joined")
+    );
+    assert_eq!(n("joined") + n("unmatched_io"), e2e, "{c}");
+    assert_eq!(h["stage.sum"]["count"].as_u64().unwrap(), n("joined"));
+    if n("unmatched_io") == 0 {
+        // Same samples: the same distribution.
+        for k in ["p50_ns", "p99_ns", "max_ns", "min_ns"] {
+            assert_eq!(h["stage.sum"][k], h["e2e.sensor_to_motor"][k], "{k}");
+        }
+    }
+    // Independent recomputation from the raw stamp logs.
+    let rows = |f: &str, w: usize| -> Vec<Vec<u64>> {
+        std::fs::read_to_string(hist.join(f))
+            .unwrap_or_else(|e| panic!("{key}: {f}: {e}"))
+            .lines()
+            .filter(|l| !l.starts_with('#') && !l.is_empty())
+            .map(|l| {
+                let r: Vec<u64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+                assert_eq!(r.len(), w, "{f}: {l}");
+                r
+            })
+            .collect()
+    };
+    let att = rows("stages.attitude.csv", 6);
+    let io = rows("stages.io.csv", 5);
+    assert_eq!(io.len() as u64, e2e);
+    let by: std::collections::HashMap<(u64, u64), &Vec<u64>> =
+        att.iter().map(|a| ((a[0], a[5]), a)).collect();
+    let mut checked = 0u64;
+    for r in &io {
+        let Some(a) = by.get(&(r[0], r[2])) else {
+            continue;
+        };
+        let t = [a[1], a[2], a[3], a[4], a[5], r[3], r[4]];
+        let stages: Vec<i128> = t.windows(2).map(|w| w[1] as i128 - w[0] as i128).collect();
+        assert!(
+            stages.iter().all(|d| *d >= 0),
+            "{key}: stages {stages:?} of {r:?} / {a:?}"
+        );
+        assert_eq!(
+            stages.iter().sum::<i128>(),
+            r[4] as i128 - r[1] as i128,
+            "{key}: stages of {r:?} do not sum to its sensor→motor value"
+        );
+        checked += 1;
+    }
+    assert_eq!(checked, n("joined"), "{key}");
+}
+
 #[test]
 fn bench_short_run_writes_complete_report() {
     let tmp = tempfile::tempdir().unwrap();
@@ -175,6 +267,7 @@ fn bench_short_run_writes_complete_report() {
             check_order(&format!("runs[{key}].{name}"), s);
         }
         check_counts(key, run, &v["config"]);
+        check_stages(key, run, &out.join(key).join("hist"));
         let loops = run["loops"].as_object().unwrap();
         for p in ["io", "attitude", "guidance", "vision"] {
             let l = loops

@@ -14,6 +14,7 @@
 //! - [`BenchPlan`]: duration, rates, wait strategies, RT, CPUs, priority.
 //! - [`BenchReport`]: terminal table, ratio/goal lines and the
 //!   `kestrel.bench.v1` JSON (keys documented in [`report`]).
+//! - [`stages`]: the per-sample stage breakdown of sensor→motor.
 //! - [`plot_percentiles`]: SVG + PNG percentile curves (log "nines" x, log y).
 //! - [`Progress`]: a one-line progress indicator on stderr.
 //!
@@ -27,6 +28,7 @@ pub mod plot;
 pub mod progress;
 pub mod recorder;
 pub mod report;
+pub mod stages;
 
 pub use baseline::{
     BaselineConfig, BaselineError, BaselineResult, BaselineWait, MESSAGE_BYTES, PeerCommand,
@@ -38,3 +40,4 @@ pub use plot::{PlotError, plot_percentiles, write_plots};
 pub use progress::Progress;
 pub use recorder::{HopId, HopRecorder, LoopCounters, RecorderError, read_loop_counters};
 pub use report::{BaselineReport, BenchReport, Goal, Ratio, RtInfo, RunReport, SCHEMA};
+pub use stages::{STAGE_NAMES, STAGE_SUM_NAME, StageBreakdown, StageCheck, StampLog};

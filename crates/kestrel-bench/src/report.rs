@@ -10,9 +10,12 @@
 //!   "message_bytes": 96,
 //!   "runs": [ { "key": "poll", "wait_strategy": "poll" | "event" | {"sleep_spin": {"spin_us": N}},
 //!               "rt": { "requested": bool, "applied": bool, "detail": "..." },
-//!               "histograms": { "hop.imu_to_attitude": SUMMARY, "e2e.sensor_to_motor": SUMMARY, ... },
+//!               "histograms": { "hop.imu_to_attitude": SUMMARY, "e2e.sensor_to_motor": SUMMARY,
+//!                               "stage.<stage>": SUMMARY (crate::stages::STAGE_NAMES), "stage.sum": SUMMARY, ... },
 //!               "loops": { "<process>": { "rate_hz", "period_ns", "iterations", "overruns",
-//!                                         "missed_periods", "unrecorded_hops" } } } ],
+//!                                         "missed_periods", "unrecorded_hops" } },
+//!               "stage_check": { "io_samples", "attitude_samples", "joined", "unmatched_io",
+//!                                "mismatched", "out_of_order", "sum_mismatches", "overflow" } | null } ],
 //!   "baselines": { "<transport>.<wait>" (e.g. "iceoryx2.poll", "uds.block"):
 //!                  { "transport", "wait", "rate_hz", "message_bytes",
 //!                    "one_hop": SUMMARY, "two_hop": SUMMARY, "rt": "...", "peer_rt_applied": bool,
@@ -42,6 +45,7 @@ use crate::baseline::{BaselineResult, BaselineWait, Transport, baseline_key};
 use crate::histogram::{HistogramSet, LatencySummary};
 use crate::plan::{BenchPlan, RunSpec, wait_key};
 use crate::recorder::{HopId, LoopCounters};
+use crate::stages::{StageBreakdown, StageCheck};
 
 /// Schema name of the JSON document.
 pub const SCHEMA: &str = "kestrel.bench.v1";
@@ -70,6 +74,10 @@ pub struct RunReport {
     pub histograms: BTreeMap<String, LatencySummary>,
     /// Process → loop counters.
     pub loops: BTreeMap<String, LoopCounters>,
+    /// How the per-sample stage join of sensor→motor went (the `stage.*`
+    /// histograms); `null` when the processes wrote no stamp logs.
+    #[serde(default)]
+    pub stage_check: Option<StageCheck>,
 }
 
 impl RunReport {
@@ -88,7 +96,15 @@ impl RunReport {
             rt,
             histograms: histograms.summaries(),
             loops,
+            stage_check: None,
         }
+    }
+
+    /// Add the stage breakdown: its histograms (`stage.*`) and join counts.
+    pub fn with_stages(mut self, stages: &StageBreakdown) -> Self {
+        self.histograms.extend(stages.histograms.summaries());
+        self.stage_check = Some(stages.check);
+        self
     }
 
     fn hop(&self, id: HopId) -> Option<&LatencySummary> {
@@ -367,6 +383,19 @@ impl BenchReport {
                 .map(|(k, v)| (k.as_str(), v))
                 .collect();
             out.push_str(&format_table(&rows));
+            if let Some(c) = &run.stage_check {
+                let _ = writeln!(
+                    out,
+                    "  stages: {} of {} io samples joined with attitude's stamps, {} unmatched, {} mismatched, {} out of order, {} sums ≠ sensor→motor, {} overflowed",
+                    c.joined,
+                    c.io_samples,
+                    c.unmatched_io,
+                    c.mismatched,
+                    c.out_of_order,
+                    c.sum_mismatches,
+                    c.overflow
+                );
+            }
             for (p, c) in &run.loops {
                 let _ = writeln!(
                     out,

@@ -234,7 +234,19 @@ fn run_stack(
             .collect::<Vec<_>>()
             .join("; "),
     };
-    Ok((RunReport::new(spec, rt, &set, loops), set))
+    let mut report = RunReport::new(spec, rt, &set, loops);
+    match kestrel_bench::StageBreakdown::from_dir(&hist)
+        .with_context(|| format!("cannot read the stage logs of {}", hist.display()))?
+    {
+        Some(stages) => {
+            stages.histograms.write_logs(&hist)?;
+            report = report.with_stages(&stages);
+        }
+        None => eprintln!(
+            "kestrel bench: run {key}: no stage logs from io and attitude (no stage breakdown)"
+        ),
+    }
+    Ok((report, set))
 }
 
 /// Run `kestrel bench`.

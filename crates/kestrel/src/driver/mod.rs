@@ -148,6 +148,9 @@ pub trait Observer {
     }
     /// io: command `c` was taken at `now`.
     fn on_command_receipt(&mut self, c: &ActuatorCommand, now: u64) {}
+    /// io: its wait for commands between plant ticks returned at `now`
+    /// (ready or timed out).
+    fn on_wake(&mut self, now: u64) {}
     /// io: these commands were applied at `now`.
     fn on_commands_applied(&mut self, now: u64, cmds: &[ActuatorCommand]) {}
     /// io: a paced iteration begins.
@@ -199,6 +202,10 @@ impl<A: Observer, B: Observer> Observer for Both<A, B> {
     fn on_command_receipt(&mut self, c: &ActuatorCommand, now: u64) {
         self.0.on_command_receipt(c, now);
         self.1.on_command_receipt(c, now);
+    }
+    fn on_wake(&mut self, now: u64) {
+        self.0.on_wake(now);
+        self.1.on_wake(now);
     }
     fn on_commands_applied(&mut self, now: u64, cmds: &[ActuatorCommand]) {
         self.0.on_commands_applied(now, cmds);
@@ -261,6 +268,11 @@ impl<O: Observer> Observer for Option<O> {
     fn on_command_receipt(&mut self, c: &ActuatorCommand, now: u64) {
         if let Some(o) = self {
             o.on_command_receipt(c, now);
+        }
+    }
+    fn on_wake(&mut self, now: u64) {
+        if let Some(o) = self {
+            o.on_wake(now);
         }
     }
     fn on_commands_applied(&mut self, now: u64, cmds: &[ActuatorCommand]) {

@@ -142,6 +142,7 @@ impl Observer for BenchObserver<'_> {
                 }
                 if let Some(imu) = inbox.imu.last() {
                     b.on_imu(imu.header.seq, imu.publish_ns, now);
+                    b.on_attitude_input(imu.header.seq, imu.header.stamp_ns, imu.publish_ns, now);
                     b.loop_begin_event(imu.publish_ns, now, 0);
                 }
             }
@@ -162,14 +163,17 @@ impl Observer for BenchObserver<'_> {
         }
     }
 
-    fn before_publish(&mut self, _now: u64, out: &mut Mailbox) {
+    fn before_publish(&mut self, now: u64, out: &mut Mailbox) {
         match self.node {
             NodeId::Attitude => {
                 for c in out.command.as_mut_slice() {
                     if c.header.source_stamp_ns != 0 {
-                        // The command's stamp is its publish time.
+                        // The command's stamp is its publish time; `now` is
+                        // when the step (law + mixer) returned.
                         c.header.stamp_ns = now_ns();
                         self.hooks.on_control_step(c.header.stamp_ns);
+                        self.hooks
+                            .on_attitude_publish(c.header.source_seq, now, c.header.stamp_ns);
                     }
                 }
             }
@@ -205,6 +209,10 @@ impl Observer for BenchObserver<'_> {
 
     fn on_command_receipt(&mut self, c: &ActuatorCommand, now: u64) {
         self.hooks.on_command(c, now);
+    }
+
+    fn on_wake(&mut self, now: u64) {
+        self.hooks.on_io_wake(now);
     }
 
     fn loop_begin(&mut self, tick: Tick) {

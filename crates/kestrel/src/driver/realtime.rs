@@ -162,7 +162,9 @@ pub fn run_owner<B: IoBackend, S: IoBackend, O: Observer>(
         if let Some(w) = receipt.as_mut() {
             let until = pacer.next_deadline_ns().saturating_sub(RECEIPT_GUARD_NS);
             while hold.len() < HOLD_CAPACITY && now_ns() < until {
-                if w.wait_until(until)? != WaitOutcome::Ready {
+                let outcome = w.wait_until(until)?;
+                obs.on_wake(now_ns());
+                if outcome != WaitOutcome::Ready {
                     break;
                 }
                 while hold.len() < HOLD_CAPACITY

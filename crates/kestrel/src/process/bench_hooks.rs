@@ -27,6 +27,14 @@
 //! | `e2e.camera_to_motor` | io | pose capture (`ActuatorCommand.pose_stamp_ns`) | io takes the first command using that pose |
 //! | `hop.pose_to_guidance` | guidance | `PoseSample.receive_ns` | receipt |
 //! | `loop.<process>.*` | each | see [`HopRecorder::with_loop`] | |
+//! | `stage.*` | attitude + io, joined by `kestrel bench` | see [`kestrel_bench::stages`] | |
+//!
+//! For the stage breakdown attitude logs `[imu seq, measured, io publish,
+//! wake, law done, publish]` per command and io `[imu seq, measured,
+//! attitude publish, io wake, apply]` per command it takes (preallocated
+//! [`StampLog`]s, `stages.<process>.csv` at exit). A wake is clamped to the
+//! sample's publish time when the sample landed while the process was
+//! already awake (it did not have to wake for it).
 //!
 //! "io takes the command": in bench mode io waits for commands between its
 //! plant ticks with the exact-deadline waiter of the run's wait strategy
@@ -38,6 +46,7 @@
 
 use super::Role;
 use anyhow::Context;
+use kestrel_bench::stages::{DEFAULT_CAPACITY, StampLog};
 use kestrel_bench::{HopId, HopRecorder};
 use kestrel_bus::msg::ActuatorCommand;
 use kestrel_rt::{RtReport, Tick, cpu_time_ns};
@@ -73,6 +82,14 @@ pub struct BenchHooks {
     last_pose_stamp_ns: u64,
     pending_setpoint_ns: u64,
     rt: RtFile,
+    /// attitude: per-command stamps (stage breakdown).
+    attitude_log: Option<StampLog<6>>,
+    /// io: per-command stamps (stage breakdown).
+    io_log: Option<StampLog<5>>,
+    /// attitude: `[seq, measured, io publish, wake]` of the newest ImuSample.
+    pending_imu: [u64; 4],
+    /// io: when its last wait (plant tick or command wait) returned, ns.
+    last_wake_ns: u64,
 }
 
 impl BenchHooks {
@@ -131,6 +148,11 @@ impl BenchHooks {
                 applied: rt.all_applied(),
                 detail: rt.to_string(),
             },
+            attitude_log: (role == Role::Attitude)
+                .then(|| StampLog::with_capacity(DEFAULT_CAPACITY)),
+            io_log: (role == Role::Io).then(|| StampLog::with_capacity(DEFAULT_CAPACITY)),
+            pending_imu: [0; 4],
+            last_wake_ns: 0,
         })
     }
 
@@ -173,12 +195,50 @@ impl BenchHooks {
         }
     }
 
+    /// attitude: the step's trigger `ImuSample` (`seq`, measured at
+    /// `measured_ns`, published at `publish_ns`) was read after a wake at `now`.
+    #[inline]
+    pub fn on_attitude_input(&mut self, seq: u64, measured_ns: u64, publish_ns: u64, now: u64) {
+        self.pending_imu = [seq, measured_ns, publish_ns, now.max(publish_ns)];
+    }
+
+    /// attitude: the command answering IMU sample `imu_seq` was computed
+    /// (law + mixer returned) at `done_ns` and is published at `publish_ns`.
+    #[inline]
+    pub fn on_attitude_publish(&mut self, imu_seq: u64, done_ns: u64, publish_ns: u64) {
+        let [seq, measured, io_publish, wake] = self.pending_imu;
+        if seq == imu_seq
+            && publish_ns >= self.from_ns
+            && let Some(log) = self.attitude_log.as_mut()
+        {
+            log.push([seq, measured, io_publish, wake, done_ns, publish_ns]);
+        }
+    }
+
+    /// io: its wait for commands returned at `now`.
+    #[inline]
+    pub fn on_io_wake(&mut self, now: u64) {
+        self.last_wake_ns = now;
+    }
+
     /// io: took command `c` at `now`.
     #[inline]
     pub fn on_command(&mut self, c: &ActuatorCommand, now: u64) {
         self.hop_seq(HopId::ActuatorToIo, c.header.seq, c.header.stamp_ns, now);
         if c.armed != 0 && c.header.source_stamp_ns != 0 {
             self.hop(HopId::SensorToMotor, c.header.source_stamp_ns, now);
+            if now >= self.from_ns
+                && let Some(log) = self.io_log.as_mut()
+            {
+                let publish = c.header.stamp_ns;
+                log.push([
+                    c.header.source_seq,
+                    c.header.source_stamp_ns,
+                    publish,
+                    self.last_wake_ns.max(publish),
+                    now,
+                ]);
+            }
         }
         if c.pose_stamp_ns != 0 && c.pose_stamp_ns > self.last_pose_stamp_ns {
             self.last_pose_stamp_ns = c.pose_stamp_ns;
@@ -195,6 +255,7 @@ impl BenchHooks {
     /// Start of a paced loop iteration (io: the pacer's tick).
     #[inline]
     pub fn loop_begin(&mut self, tick: Tick) {
+        self.last_wake_ns = tick.deadline_ns.saturating_add(tick.late_ns);
         self.tick = Some(tick);
         self.cpu_start_ns = cpu_time_ns();
     }
@@ -233,6 +294,18 @@ impl BenchHooks {
     /// A file cannot be written.
     pub fn finish(&self) -> anyhow::Result<Vec<PathBuf>> {
         let mut files = self.rec.write_to(&self.dir)?;
+        let process = self.rec.process();
+        let logs = [
+            self.attitude_log
+                .as_ref()
+                .map(|l| l.write_csv(&self.dir, process)),
+            self.io_log
+                .as_ref()
+                .map(|l| l.write_csv(&self.dir, process)),
+        ];
+        for r in logs.into_iter().flatten() {
+            files.push(r.with_context(|| format!("cannot write the stage log of {process}"))?);
+        }
         let path = self.dir.join(rt_file(self.rec.process()));
         std::fs::write(&path, serde_json::to_string_pretty(&self.rt)?)
             .with_context(|| format!("cannot write {}", path.display()))?;
