@@ -284,6 +284,50 @@ fn bench_short_run_writes_complete_report() {
                 assert!(l.get(k).is_some(), "runs[{key}].loops.{p}.{k} missing");
             }
             assert_eq!(l["unrecorded_hops"], 0, "wiring bug in {p}");
+            // Wake-ups: every loop iteration follows a wait returning, so a
+            // process wakes at least as often as it iterates (io also wakes
+            // for commands between plant ticks), and a process that waits
+            // on anything blocks in the kernel.
+            for k in [
+                "wakeups",
+                "activity_s",
+                "wakeups_per_s",
+                "voluntary_switches_per_s",
+                "involuntary_switches_per_s",
+                "cpu_share",
+            ] {
+                assert!(l[k].is_number(), "runs[{key}].loops.{p}.{k} missing: {l}");
+            }
+            let f = |k: &str| l[k].as_f64().unwrap();
+            let dur = v["config"]["duration_s"].as_f64().unwrap();
+            assert!(
+                f("activity_s") > 0.5 * dur && f("activity_s") <= dur + 1.0,
+                "runs[{key}].loops.{p}: activity_s {} for a {dur} s run",
+                f("activity_s")
+            );
+            assert!(
+                f("wakeups") >= 0.9 * f("iterations"),
+                "runs[{key}].loops.{p}: {} wake-ups < {} iterations",
+                f("wakeups"),
+                f("iterations")
+            );
+            let rate = f("iterations") / dur;
+            assert!(
+                f("wakeups_per_s") >= 0.8 * rate,
+                "runs[{key}].loops.{p}: {} wake-ups/s below its loop rate {rate}",
+                f("wakeups_per_s")
+            );
+            assert!(
+                f("cpu_share") > 0.0 && f("cpu_share") <= 1.05,
+                "runs[{key}].loops.{p}: CPU share {}",
+                f("cpu_share")
+            );
+            if key == "event" {
+                assert!(
+                    f("voluntary_switches_per_s") > 0.5 * rate,
+                    "runs[{key}].loops.{p}: event waits block: {l}"
+                );
+            }
         }
         // One .hlog per histogram in the run's directory.
         let files = hlog_files(&out.join(key).join("hist"));

@@ -81,7 +81,8 @@ impl HopId {
 
 /// Loop-timing counters of one process's fast loop. JSON keys (stable):
 /// `rate_hz`, `period_ns`, `iterations`, `overruns`, `missed_periods`,
-/// `unrecorded_hops`.
+/// `unrecorded_hops`, `wakeups`, `activity_s`, `wakeups_per_s`,
+/// `voluntary_switches_per_s`, `involuntary_switches_per_s`, `cpu_share`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct LoopCounters {
     /// Configured loop rate, Hz.
@@ -97,6 +98,60 @@ pub struct LoopCounters {
     /// `record_hop` calls for hops this recorder was not created with (a
     /// wiring bug on the process side; they are dropped).
     pub unrecorded_hops: u64,
+    /// Wake-ups of the process's loop (waits returning, ready or timed out)
+    /// after the warm-up ([`HopRecorder::record_wake`]).
+    #[serde(default)]
+    pub wakeups: u64,
+    /// Wall time over which the rates below were measured, s.
+    #[serde(default)]
+    pub activity_s: f64,
+    /// Loop wake-ups per second.
+    #[serde(default)]
+    pub wakeups_per_s: f64,
+    /// Voluntary context switches of the loop's thread per second (each is
+    /// one block in the kernel and, later, one kernel wake-up).
+    #[serde(default)]
+    pub voluntary_switches_per_s: f64,
+    /// Involuntary context switches (preemptions) of the loop's thread per second.
+    #[serde(default)]
+    pub involuntary_switches_per_s: f64,
+    /// CPU share of the whole process: process CPU time / wall time (1.0 =
+    /// one core busy).
+    #[serde(default)]
+    pub cpu_share: f64,
+}
+
+/// One activity snapshot (see [`HopRecorder::record_wake`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct Snap {
+    t_ns: u64,
+    wakeups: u64,
+    cpu_ns: u64,
+    voluntary: u64,
+    involuntary: u64,
+}
+
+/// Interval between activity snapshots, ns.
+const SNAP_INTERVAL_NS: u64 = 50_000_000;
+
+fn snap(t_ns: u64, wakeups: u64) -> Snap {
+    // SAFETY: getrusage only writes the rusage struct passed to it.
+    let mut ru: libc::rusage = unsafe { core::mem::zeroed() };
+    // SAFETY: `ru` is a valid, writable rusage; RUSAGE_THREAD reports the
+    // calling thread (the loop's).
+    let rc = unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut ru) };
+    let (voluntary, involuntary) = if rc == 0 {
+        (ru.ru_nvcsw.max(0) as u64, ru.ru_nivcsw.max(0) as u64)
+    } else {
+        (0, 0)
+    };
+    Snap {
+        t_ns,
+        wakeups,
+        cpu_ns: kestrel_rt::process_cpu_time_ns(),
+        voluntary,
+        involuntary,
+    }
 }
 
 /// Histograms and counters of one loop.
@@ -137,6 +192,9 @@ pub struct HopRecorder {
     last_seq: [u64; HopId::COUNT],
     looping: Option<LoopRecorder>,
     unrecorded: u64,
+    wakeups: u64,
+    first_snap: Option<Snap>,
+    last_snap: Option<Snap>,
 }
 
 /// Errors of [`HopRecorder`].
@@ -190,6 +248,9 @@ impl HopRecorder {
             last_seq: [0; HopId::COUNT],
             looping: None,
             unrecorded: 0,
+            wakeups: 0,
+            first_snap: None,
+            last_snap: None,
         })
     }
 
@@ -279,6 +340,26 @@ impl HopRecorder {
         l.counters.missed_periods += tick.missed;
     }
 
+    /// Count one wake-up of the process's loop at `now_ns` (a wait returned).
+    /// Every 50 ms this also snapshots the thread's context switches
+    /// (`getrusage(RUSAGE_THREAD)`) and the process CPU time, from which
+    /// [`LoopCounters`]' rates and CPU share are computed (first to last
+    /// snapshot). No allocation.
+    #[inline]
+    pub fn record_wake(&mut self, now_ns: u64) {
+        self.wakeups += 1;
+        let due = self
+            .last_snap
+            .is_none_or(|s| now_ns >= s.t_ns + SNAP_INTERVAL_NS);
+        if due {
+            let s = snap(now_ns, self.wakeups);
+            if self.first_snap.is_none() {
+                self.first_snap = Some(s);
+            }
+            self.last_snap = Some(s);
+        }
+    }
+
     /// The histogram of hop `id`, if recorded.
     pub fn hop(&self, id: HopId) -> Option<&LatencyHistogram> {
         self.hops[id.index()].as_ref()
@@ -286,9 +367,24 @@ impl HopRecorder {
 
     /// Loop counters (`None` without [`with_loop`](Self::with_loop)).
     pub fn loop_counters(&self) -> Option<LoopCounters> {
-        self.looping.as_ref().map(|l| LoopCounters {
-            unrecorded_hops: self.unrecorded,
-            ..l.counters
+        self.looping.as_ref().map(|l| {
+            let mut c = LoopCounters {
+                unrecorded_hops: self.unrecorded,
+                wakeups: self.wakeups,
+                ..l.counters
+            };
+            if let (Some(a), Some(b)) = (self.first_snap, self.last_snap)
+                && b.t_ns > a.t_ns
+            {
+                let s = (b.t_ns - a.t_ns) as f64 / 1e9;
+                c.activity_s = s;
+                c.wakeups_per_s = (b.wakeups - a.wakeups) as f64 / s;
+                c.voluntary_switches_per_s = b.voluntary.saturating_sub(a.voluntary) as f64 / s;
+                c.involuntary_switches_per_s =
+                    b.involuntary.saturating_sub(a.involuntary) as f64 / s;
+                c.cpu_share = b.cpu_ns.saturating_sub(a.cpu_ns) as f64 / 1e9 / s;
+            }
+            c
         })
     }
 

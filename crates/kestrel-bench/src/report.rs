@@ -13,7 +13,9 @@
 //!               "histograms": { "hop.imu_to_attitude": SUMMARY, "e2e.sensor_to_motor": SUMMARY,
 //!                               "stage.<stage>": SUMMARY (crate::stages::STAGE_NAMES), "stage.sum": SUMMARY, ... },
 //!               "loops": { "<process>": { "rate_hz", "period_ns", "iterations", "overruns",
-//!                                         "missed_periods", "unrecorded_hops" } },
+//!                                         "missed_periods", "unrecorded_hops", "wakeups", "activity_s",
+//!                                         "wakeups_per_s", "voluntary_switches_per_s",
+//!                                         "involuntary_switches_per_s", "cpu_share" } },
 //!               "stage_check": { "io_samples", "attitude_samples", "joined", "unmatched_io",
 //!                                "mismatched", "out_of_order", "sum_mismatches", "overflow" } | null } ],
 //!   "baselines": { "<transport>.<wait>" (e.g. "iceoryx2.poll", "uds.block"):
@@ -28,10 +30,14 @@
 //! SUMMARY = { "p50_ns", "p90_ns", "p99_ns", "p999_ns", "max_ns", "min_ns", "mean_ns", "count", "lost" }
 //! ```
 //! Ratio names per run: `sensor_to_motor_vs_iceoryx2_two_hop` (Kestrel / raw),
+//! `sensor_to_motor_p99_vs_iceoryx2_two_hop_p99` (statistic `p99`),
 //! `imu_to_attitude_vs_iceoryx2_one_hop` (Kestrel / raw), `uds_two_hop_vs_sensor_to_motor`,
 //! `udp_two_hop_vs_sensor_to_motor`, `uds_one_hop_vs_imu_to_attitude`,
 //! `udp_one_hop_vs_imu_to_attitude` (baseline / Kestrel). Goals (reported, not
-//! enforced): `<run>.sensor_to_motor_within_2x_raw` (≤ 2), `<run>.poll_p99_us`
+//! enforced): `<run>.sensor_to_motor_within_2x_raw` (≤ 2),
+//! `<run>.sensor_to_motor_p99_within_3x_raw` (≤ 3), for sleep_spin runs
+//! `<run>.sleep_spin_p50_us` (≤ 10), `<run>.sleep_spin_p99_us` (≤ 100) and
+//! `<run>.cpu_share_io` / `<run>.cpu_share_attitude` (≤ 0.15), `<run>.poll_p99_us`
 //! (< 10 µs, poll runs only, on `hop.imu_to_attitude`), `<run>.uds_over_kestrel` and
 //! `<run>.udp_over_kestrel` (≥ 10, two-hop p50 over sensor→motor p50).
 
@@ -298,6 +304,23 @@ impl BenchReport {
                     ratio_of(one(t), i2a),
                 );
             }
+            let p99 = |s: Option<&LatencySummary>| s.map(|s| s.p99_ns);
+            let raw2_p99 = ratio_of(
+                p99(run.hop(HopId::SensorToMotor)),
+                base(Transport::Iceoryx2)
+                    .filter(|b| b.two_hop.count > 0)
+                    .map(|b| b.two_hop.p99_ns),
+            );
+            ratios.insert(
+                format!("{}.sensor_to_motor_p99_vs_iceoryx2_two_hop_p99", run.key),
+                Ratio {
+                    label: format!("sensor→motor p99 / raw iceoryx2 two-hop ({wk}) p99"),
+                    numerator: HopId::SensorToMotor.name().into(),
+                    denominator: bname(Transport::Iceoryx2, "two_hop"),
+                    statistic: "p99".into(),
+                    value: raw2_p99,
+                },
+            );
             let goal =
                 |name: String, description: String, value: Option<f64>, target: f64, cmp: &str| {
                     let met = value.map(|v| match cmp {
@@ -321,6 +344,42 @@ impl BenchReport {
                 2.0,
                 "<=",
             ));
+            goals.push(goal(
+                format!("{}.sensor_to_motor_p99_within_3x_raw", run.key),
+                "sensor→motor p99 / raw iceoryx2 two-hop p99".into(),
+                raw2_p99,
+                3.0,
+                "<=",
+            ));
+            if matches!(run.wait_strategy, WaitStrategy::SleepSpin { .. }) {
+                let s2m = run.hop(HopId::SensorToMotor);
+                goals.push(goal(
+                    format!("{}.sleep_spin_p50_us", run.key),
+                    "sensor→motor p50 with the scheduled spin, µs".into(),
+                    s2m.map(|s| s.p50_ns as f64 / 1e3),
+                    10.0,
+                    "<=",
+                ));
+                goals.push(goal(
+                    format!("{}.sleep_spin_p99_us", run.key),
+                    "sensor→motor p99 with the scheduled spin, µs".into(),
+                    s2m.map(|s| s.p99_ns as f64 / 1e3),
+                    100.0,
+                    "<=",
+                ));
+                for p in ["io", "attitude"] {
+                    goals.push(goal(
+                        format!("{}.cpu_share_{p}", run.key),
+                        format!("{p}'s CPU share (process CPU / wall) while spinning"),
+                        run.loops
+                            .get(p)
+                            .filter(|c| c.activity_s > 0.0)
+                            .map(|c| c.cpu_share),
+                        0.15,
+                        "<=",
+                    ));
+                }
+            }
             if matches!(run.wait_strategy, WaitStrategy::Poll) {
                 goals.push(goal(
                     format!("{}.poll_p99_us", run.key),
@@ -399,8 +458,15 @@ impl BenchReport {
             for (p, c) in &run.loops {
                 let _ = writeln!(
                     out,
-                    "  loop {p}: {} iterations at {} Hz, {} overruns, {} missed periods",
-                    c.iterations, c.rate_hz, c.overruns, c.missed_periods
+                    "  loop {p}: {} iterations at {} Hz, {} overruns, {} missed periods; {:.0} wake-ups/s, {:.0} voluntary + {:.0} involuntary switches/s, CPU {:.1} %",
+                    c.iterations,
+                    c.rate_hz,
+                    c.overruns,
+                    c.missed_periods,
+                    c.wakeups_per_s,
+                    c.voluntary_switches_per_s,
+                    c.involuntary_switches_per_s,
+                    c.cpu_share * 100.0
                 );
             }
             out.push('\n');

@@ -135,6 +135,8 @@ impl<'a> BenchObserver<'a> {
 impl Observer for BenchObserver<'_> {
     fn on_inputs(&mut self, now: u64, inbox: &Mailbox) {
         let b = &mut *self.hooks;
+        // Every wait of a sample- or period-driven loop ends in one step.
+        b.on_wake(now);
         match self.node {
             NodeId::Attitude => {
                 if let Some(sp) = inbox.attitude_setpoint.last() {
@@ -216,6 +218,9 @@ impl Observer for BenchObserver<'_> {
     }
 
     fn loop_begin(&mut self, tick: Tick) {
+        // io: the pacer's wait for the plant tick returned.
+        self.hooks
+            .on_wake(tick.deadline_ns.saturating_add(tick.late_ns));
         self.hooks.loop_begin(tick);
     }
 

@@ -219,6 +219,15 @@ impl BenchHooks {
     #[inline]
     pub fn on_io_wake(&mut self, now: u64) {
         self.last_wake_ns = now;
+        self.on_wake(now);
+    }
+
+    /// The loop woke at `now` (a wait returned): counted after the warm-up.
+    #[inline]
+    pub fn on_wake(&mut self, now: u64) {
+        if now >= self.from_ns {
+            self.rec.record_wake(now);
+        }
     }
 
     /// io: took command `c` at `now`.
