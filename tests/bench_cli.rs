@@ -372,6 +372,39 @@ fn bench_short_run_writes_complete_report() {
             .unwrap()
             .contains_key("poll.sensor_to_motor_vs_iceoryx2_two_hop")
     );
+    // The same-load baseline of the event run: a raw iceoryx2 ping-pong
+    // (blocking, like event waits) measured inside a second flight of the stack.
+    let l = &v["loaded_baselines"]["event"];
+    assert_eq!(l["baseline"]["transport"], "iceoryx2", "{l}");
+    assert_eq!(l["baseline"]["wait"], "block", "{l}");
+    assert_eq!(l["inside_flight"], true, "measured outside the flight: {l}");
+    for hop in ["one_hop", "two_hop"] {
+        assert!(l["baseline"][hop]["count"].as_u64().unwrap() > 0, "{l}");
+        check_order(
+            &format!("loaded_baselines.event.{hop}"),
+            &l["baseline"][hop],
+        );
+    }
+    assert!(v["loaded_baselines"].get("poll").is_none());
+    let s2m = v["runs"][1]["histograms"]["e2e.sensor_to_motor"].clone();
+    for (name, stat) in [
+        ("event.sensor_to_motor_vs_loaded_iceoryx2_two_hop", "p50_ns"),
+        (
+            "event.sensor_to_motor_p99_vs_loaded_iceoryx2_two_hop_p99",
+            "p99_ns",
+        ),
+    ] {
+        let r = &v["ratios"][name];
+        let want = s2m[stat].as_f64().unwrap() / l["baseline"]["two_hop"][stat].as_f64().unwrap();
+        let got = r["value"].as_f64().unwrap_or_else(|| panic!("{name}: {r}"));
+        assert!((got - want).abs() <= 1e-9 * want, "{name}: {got} != {want}");
+    }
+    assert!(
+        out.join("event.loaded")
+            .join("baseline")
+            .join("baseline.iceoryx2.block.two_hop.hlog")
+            .exists()
+    );
     let goals = v["goals"].as_array().unwrap();
     for g in goals {
         for k in [

@@ -39,5 +39,7 @@ pub use plan::{BenchPlan, PlanError, RtChoice, RunSpec, wait_key};
 pub use plot::{PlotError, plot_percentiles, write_plots};
 pub use progress::Progress;
 pub use recorder::{HopId, HopRecorder, LoopCounters, RecorderError, read_loop_counters};
-pub use report::{BaselineReport, BenchReport, Goal, Ratio, RtInfo, RunReport, SCHEMA};
+pub use report::{
+    BaselineReport, BenchReport, Goal, LoadedBaseline, Ratio, RtInfo, RunReport, SCHEMA,
+};
 pub use stages::{STAGE_NAMES, STAGE_SUM_NAME, StageBreakdown, StageCheck, StampLog};

@@ -22,6 +22,8 @@
 //!                  { "transport", "wait", "rate_hz", "message_bytes",
 //!                    "one_hop": SUMMARY, "two_hop": SUMMARY, "rt": "...", "peer_rt_applied": bool,
 //!                    "interrupted": bool } },
+//!   "loaded_baselines": { "<run key>" (event runs): { "baseline": { same keys as a baseline },
+//!                                                   "inside_flight": bool } },
 //!   "ratios": { "<run key>.<name>": { "numerator", "denominator", "statistic": "p50",
 //!                                      "value": f64 | null } },
 //!   "goals": [ { "name", "description", "value": f64 | null, "target": f64,
@@ -30,7 +32,10 @@
 //! SUMMARY = { "p50_ns", "p90_ns", "p99_ns", "p999_ns", "max_ns", "min_ns", "mean_ns", "count", "lost" }
 //! ```
 //! Ratio names per run: `sensor_to_motor_vs_iceoryx2_two_hop` (Kestrel / raw),
-//! `sensor_to_motor_p99_vs_iceoryx2_two_hop_p99` (statistic `p99`),
+//! `sensor_to_motor_p99_vs_iceoryx2_two_hop_p99` (statistic `p99`), with a
+//! same-load baseline `sensor_to_motor_vs_loaded_iceoryx2_two_hop` and
+//! `sensor_to_motor_p99_vs_loaded_iceoryx2_two_hop_p99` (goals
+//! `<run>.sensor_to_motor_within_2x_loaded_raw`, `<run>.sensor_to_motor_p99_within_3x_loaded_raw`),
 //! `imu_to_attitude_vs_iceoryx2_one_hop` (Kestrel / raw), `uds_two_hop_vs_sensor_to_motor`,
 //! `udp_two_hop_vs_sensor_to_motor`, `uds_one_hop_vs_imu_to_attitude`,
 //! `udp_one_hop_vs_imu_to_attitude` (baseline / Kestrel). Goals (reported, not
@@ -157,6 +162,15 @@ impl From<&BaselineResult> for BaselineReport {
     }
 }
 
+/// A baseline measured under the stack's load.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LoadedBaseline {
+    /// The ping-pong's figures.
+    pub baseline: BaselineReport,
+    /// Its measured window lay entirely inside the stack's flight.
+    pub inside_flight: bool,
+}
+
 /// A ratio of two p50 figures.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Ratio {
@@ -202,6 +216,11 @@ pub struct BenchReport {
     pub runs: Vec<RunReport>,
     /// Baselines by `"<transport>.<wait>"`.
     pub baselines: BTreeMap<String, BaselineReport>,
+    /// Same-load baselines by run key: a raw iceoryx2 ping-pong (same
+    /// message size, rate and wait as the run) measured while the same stack
+    /// configuration flew once more ([`BenchReport::add_loaded_baseline`]).
+    #[serde(default)]
+    pub loaded_baselines: BTreeMap<String, LoadedBaseline>,
     /// Ratios by `"<run key>.<ratio name>"`.
     pub ratios: BTreeMap<String, Ratio>,
     /// Issue 5's goals.
@@ -228,11 +247,26 @@ impl BenchReport {
             message_bytes: crate::baseline::MESSAGE_BYTES,
             runs,
             baselines,
+            loaded_baselines: BTreeMap::new(),
             ratios: BTreeMap::new(),
             goals: Vec::new(),
         };
         r.compute();
         r
+    }
+
+    /// Add the same-load baseline of run `run_key` (`inside_flight`: its
+    /// measured window lay inside the stack's flight) and recompute the
+    /// ratios and goals.
+    pub fn add_loaded_baseline(&mut self, run_key: &str, b: &BaselineResult, inside_flight: bool) {
+        self.loaded_baselines.insert(
+            run_key.to_string(),
+            LoadedBaseline {
+                baseline: BaselineReport::from(b),
+                inside_flight,
+            },
+        );
+        self.compute();
     }
 
     fn compute(&mut self) {
@@ -351,6 +385,47 @@ impl BenchReport {
                 3.0,
                 "<=",
             ));
+            if let Some(l) = self
+                .loaded_baselines
+                .get(&run.key)
+                .filter(|l| l.baseline.two_hop.count > 0)
+            {
+                let s2m = run.hop(HopId::SensorToMotor);
+                let den = format!("loaded.{}.{}.two_hop", run.key, l.baseline.transport.key());
+                let mut values = [None, None];
+                for (i, (stat, target)) in [("p50", 2.0), ("p99", 3.0)].into_iter().enumerate() {
+                    let pick = |s: &LatencySummary| if i == 0 { s.p50_ns } else { s.p99_ns };
+                    let v = ratio_of(s2m.map(pick), Some(pick(&l.baseline.two_hop)));
+                    values[i] = v;
+                    let suffix = if i == 0 { "" } else { "_p99" };
+                    ratios.insert(
+                        format!(
+                            "{}.sensor_to_motor{suffix}_vs_loaded_iceoryx2_two_hop{suffix}",
+                            run.key
+                        ),
+                        Ratio {
+                            label: format!(
+                                "sensor→motor {stat} / same-load raw iceoryx2 two-hop ({}) {stat}",
+                                l.baseline.wait.key()
+                            ),
+                            numerator: HopId::SensorToMotor.name().into(),
+                            denominator: den.clone(),
+                            statistic: stat.into(),
+                            value: v,
+                        },
+                    );
+                    goals.push(goal(
+                        format!(
+                            "{}.sensor_to_motor{suffix}_within_{target}x_loaded_raw",
+                            run.key
+                        ),
+                        format!("sensor→motor {stat} / same-load raw iceoryx2 two-hop {stat}"),
+                        v,
+                        target,
+                        "<=",
+                    ));
+                }
+            }
             if matches!(run.wait_strategy, WaitStrategy::SleepSpin { .. }) {
                 let s2m = run.hop(HopId::SensorToMotor);
                 goals.push(goal(
@@ -486,6 +561,36 @@ impl BenchReport {
             let rows: Vec<(&str, &LatencySummary)> =
                 names.iter().map(|(k, v)| (k.as_str(), *v)).collect();
             out.push_str(&format_table(&rows));
+            out.push('\n');
+        }
+        if !self.loaded_baselines.is_empty() {
+            let _ = writeln!(
+                out,
+                "== Same-load baselines (raw ping-pong while the stack flies) =="
+            );
+            let names: Vec<(String, &LatencySummary)> = self
+                .loaded_baselines
+                .iter()
+                .flat_map(|(k, l)| {
+                    let t = l.baseline.transport.key();
+                    let w = l.baseline.wait.key();
+                    [
+                        (format!("loaded.{k}.{t}.{w}.one_hop"), &l.baseline.one_hop),
+                        (format!("loaded.{k}.{t}.{w}.two_hop"), &l.baseline.two_hop),
+                    ]
+                })
+                .collect();
+            let rows: Vec<(&str, &LatencySummary)> =
+                names.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+            out.push_str(&format_table(&rows));
+            for (k, l) in &self.loaded_baselines {
+                if !l.inside_flight {
+                    let _ = writeln!(
+                        out,
+                        "  loaded.{k}: WARNING the measured window was not entirely inside the flight"
+                    );
+                }
+            }
             out.push('\n');
         }
         if !self.ratios.is_empty() {

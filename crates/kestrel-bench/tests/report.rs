@@ -73,8 +73,29 @@ fn baselines() -> Vec<kestrel_bench::BaselineResult> {
 #[test]
 fn json_has_every_documented_key_and_ratios_are_right() {
     let b = baselines();
-    let report = BenchReport::new(BenchPlan::default(), vec![fake_run()], &b);
+    let mut report = BenchReport::new(BenchPlan::default(), vec![fake_run()], &b);
+    // The same-load baseline (here: the raw iceoryx2 one) adds p50 and p99 ratios and goals.
+    report.add_loaded_baseline("poll", &b[0], true);
     let v: serde_json::Value = serde_json::from_str(&report.to_json().unwrap()).unwrap();
+    let l = &v["loaded_baselines"]["poll"];
+    assert_eq!(l["inside_flight"], true);
+    let lp50 = l["baseline"]["two_hop"]["p50_ns"].as_f64().unwrap();
+    let r = &v["ratios"]["poll.sensor_to_motor_vs_loaded_iceoryx2_two_hop"];
+    assert_eq!(r["statistic"], "p50");
+    assert_relative_eq!(
+        r["value"].as_f64().unwrap(),
+        20_000.0 / lp50,
+        max_relative = 2e-3
+    );
+    let r = &v["ratios"]["poll.sensor_to_motor_p99_vs_loaded_iceoryx2_two_hop_p99"];
+    assert_eq!(r["statistic"], "p99");
+    let g = v["goals"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|g| g["name"] == "poll.sensor_to_motor_within_2x_loaded_raw")
+        .unwrap();
+    assert_eq!(g["met"], g["value"].as_f64().unwrap() <= 2.0);
     assert_eq!(v["schema"], SCHEMA);
     for k in [
         "config",

@@ -146,6 +146,7 @@ fn run_config(
     plan: &BenchPlan,
     spec: RunSpec,
     instance: &str,
+    extra_s: f64,
 ) -> anyhow::Result<String> {
     let mut t = base.clone();
     let stack = table(&mut t, "stack");
@@ -157,7 +158,7 @@ fn run_config(
     );
     table(&mut t, "scenario").insert(
         "duration_s".into(),
-        (plan.warmup_s + plan.duration_s).into(),
+        (plan.warmup_s + plan.duration_s + extra_s).into(),
     );
     table(&mut t, "imu").insert("rate_hz".into(), plan.imu_rate_hz.into());
     table(&mut t, "camera").insert("rate_hz".into(), plan.camera_rate_hz.into());
@@ -178,6 +179,71 @@ fn run_config(
     Ok(toml::to_string(&t)?)
 }
 
+/// Extra flight time of a loaded-baseline run, s: covers the stack's start-up
+/// (processes starting, the vehicle held on the stand until armed) so the
+/// ping-pong's measured window lies inside the flight.
+const LOADED_EXTRA_S: f64 = 2.0;
+
+/// Fly the stack of run `spec` once more (into `OUT/<run>.loaded/`, its own
+/// figures not reported) while a raw iceoryx2 ping-pong with the same
+/// message size, rate and wait (`BaselineWait::for_strategy`) runs between
+/// this process and a peer: the baseline under the stack's load. Returns
+/// the baseline and whether its measured window lay inside the stack's
+/// flight (from io's stage log).
+fn run_loaded(
+    out: &Path,
+    base: &toml::Table,
+    plan: &BenchPlan,
+    spec: RunSpec,
+    index: usize,
+    peer: &PeerCommand,
+) -> anyhow::Result<(kestrel_bench::BaselineResult, bool)> {
+    let rt = spec.rt;
+    let cfg = kestrel_bench::BaselineConfig {
+        transport: kestrel_bench::Transport::Iceoryx2,
+        wait: kestrel_bench::BaselineWait::for_strategy(spec.wait_strategy),
+        rate_hz: plan.imu_rate_hz,
+        samples: plan.samples(),
+        warmup: ((plan.warmup_s + LOADED_EXTRA_S) * plan.imu_rate_hz).round() as u64,
+        parent_rt: plan.rt_settings(rt, 0),
+        peer_rt: plan.rt_settings(rt, 1),
+        peer: peer.clone(),
+    };
+    let key = format!("{}.loaded", spec.key());
+    let (r, window) = std::thread::scope(|sc| {
+        let h = sc.spawn(|| {
+            let r = kestrel_bench::run_baseline(&cfg, &mut |_, _| {});
+            let end = kestrel_bus::now_ns();
+            let measured_ns = (plan.duration_s * 1e9) as u64;
+            (r, (end.saturating_sub(measured_ns), end))
+        });
+        let stack = run_stack_in(out, &key, base, plan, spec, index, LOADED_EXTRA_S);
+        let (r, window) = h
+            .join()
+            .map_err(|_| anyhow::anyhow!("the loaded baseline's thread panicked"))?;
+        stack?;
+        anyhow::Ok((r, window))
+    })?;
+    let r = r.context("loaded baseline")?;
+    let rows = kestrel_bench::stages::read_csv::<5>(
+        &out.join(&key)
+            .join("hist")
+            .join(kestrel_bench::stages::stage_file("io")),
+    )?
+    .map(|(rows, _)| rows)
+    .unwrap_or_default();
+    let covered = match (rows.first(), rows.last()) {
+        (Some(a), Some(b)) => a[4] <= window.0 && b[4] >= window.1,
+        _ => false,
+    };
+    if !covered {
+        eprintln!(
+            "kestrel bench: run {key}: the loaded baseline's measured window was not entirely inside the stack's flight"
+        );
+    }
+    Ok((r, covered))
+}
+
 /// Run one stack run; returns its report and histograms.
 fn run_stack(
     out: &Path,
@@ -186,13 +252,26 @@ fn run_stack(
     spec: RunSpec,
     index: usize,
 ) -> anyhow::Result<(RunReport, HistogramSet)> {
-    let key = spec.key();
+    run_stack_in(out, &spec.key(), base, plan, spec, index, 0.0)
+}
+
+/// [`run_stack`] into `OUT/<key>/`, flying `extra_s` s longer.
+fn run_stack_in(
+    out: &Path,
+    key: &str,
+    base: &toml::Table,
+    plan: &BenchPlan,
+    spec: RunSpec,
+    index: usize,
+    extra_s: f64,
+) -> anyhow::Result<(RunReport, HistogramSet)> {
+    let key = key.to_string();
     let dir = out.join(&key);
     let hist = dir.join("hist");
     std::fs::create_dir_all(&hist).with_context(|| format!("cannot create {}", hist.display()))?;
     let instance = format!("kbench-{}-{index}", std::process::id());
     let cfg_path = dir.join("config.toml");
-    std::fs::write(&cfg_path, run_config(base, plan, spec, &instance)?)
+    std::fs::write(&cfg_path, run_config(base, plan, spec, &instance, extra_s)?)
         .with_context(|| format!("cannot write {}", cfg_path.display()))?;
     // Validate before starting anything (a bad rate is a configuration error).
     load_config(&cfg_path, None, Some(TimingArg::Realtime), None)?;
@@ -276,17 +355,32 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         .with_context(|| format!("cannot resolve {}", out.display()))?;
     let exe = std::env::current_exe().context("cannot find the kestrel executable")?;
 
-    let mut runs = Vec::new();
-    let mut sets = Vec::new();
-    for (i, spec) in plan.runs().into_iter().enumerate() {
-        let (r, set) = run_stack(&out, &base, &plan, spec, i)?;
-        runs.push(r);
-        sets.push((spec, set));
-    }
     let peer = PeerCommand {
         program: exe,
         args: vec!["__bench-peer".into()],
     };
+    let mut runs = Vec::new();
+    let mut sets = Vec::new();
+    let mut loaded = Vec::new();
+    let specs = plan.runs();
+    for (i, spec) in specs.iter().copied().enumerate() {
+        let (r, set) = run_stack(&out, &base, &plan, spec, i)?;
+        runs.push(r);
+        sets.push((spec, set));
+        if plan.baselines && spec.wait_strategy == WaitStrategy::Event {
+            eprintln!(
+                "kestrel bench: same-load baseline of run {} (raw iceoryx2 ping-pong while the stack flies)",
+                spec.key()
+            );
+            let (b, covered) = run_loaded(&out, &base, &plan, spec, specs.len() + i, &peer)?;
+            let dir = out.join(format!("{}.loaded", spec.key())).join("baseline");
+            std::fs::create_dir_all(&dir)
+                .with_context(|| format!("cannot create {}", dir.display()))?;
+            b.one_hop.write_log_file(&dir)?;
+            b.two_hop.write_log_file(&dir)?;
+            loaded.push((spec.key(), b, covered));
+        }
+    }
     let show = std::io::IsTerminal::is_terminal(&std::io::stderr());
     if plan.baselines {
         eprintln!("kestrel bench: baselines (raw iceoryx2, UDS, UDP)");
@@ -301,7 +395,10 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             b.two_hop.write_log_file(&bdir)?;
         }
     }
-    let report = BenchReport::new(plan, runs, &baselines);
+    let mut report = BenchReport::new(plan, runs, &baselines);
+    for (key, b, covered) in &loaded {
+        report.add_loaded_baseline(key, b, *covered);
+    }
     print!("{}", report.to_terminal());
     let json = out.join("bench.json");
     report
