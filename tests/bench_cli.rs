@@ -372,6 +372,14 @@ fn bench_short_run_writes_complete_report() {
             .unwrap()
             .contains_key("poll.sensor_to_motor_vs_iceoryx2_two_hop")
     );
+    // Timer lateness, measured before the runs, and the margin chosen from it.
+    let t = &v["timer"];
+    assert!(t["lateness"]["count"].as_u64().unwrap_or(0) >= 100, "{t}");
+    check_order("timer.lateness", &t["lateness"]);
+    assert_eq!(t["timer_slack_ns"], 1);
+    let m = t["spin_margin_us"].as_u64().unwrap();
+    assert!((50..=200).contains(&m), "margin {m} µs outside its clamp");
+    assert!(out.join("timer.lateness.hlog").exists());
     // The same-load baseline of the event run: a raw iceoryx2 ping-pong
     // (blocking, like event waits) measured inside a second flight of the stack.
     let l = &v["loaded_baselines"]["event"];

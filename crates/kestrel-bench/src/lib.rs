@@ -15,6 +15,7 @@
 //! - [`BenchReport`]: terminal table, ratio/goal lines and the
 //!   `kestrel.bench.v1` JSON (keys documented in [`report`]).
 //! - [`stages`]: the per-sample stage breakdown of sensor→motor.
+//! - [`timer`]: cyclictest-style timer lateness and the scheduled spin's margin.
 //! - [`plot_percentiles`]: SVG + PNG percentile curves (log "nines" x, log y).
 //! - [`Progress`]: a one-line progress indicator on stderr.
 //!
@@ -29,6 +30,7 @@ pub mod progress;
 pub mod recorder;
 pub mod report;
 pub mod stages;
+pub mod timer;
 
 pub use baseline::{
     BaselineConfig, BaselineError, BaselineResult, BaselineWait, MESSAGE_BYTES, PeerCommand,

@@ -24,6 +24,8 @@
 //!                    "interrupted": bool } },
 //!   "loaded_baselines": { "<run key>" (event runs): { "baseline": { same keys as a baseline },
 //!                                                   "inside_flight": bool } },
+//!   "timer": { "period_ns", "timer_slack_ns", "lateness": SUMMARY, "spin_margin_us",
+//!              "margin_rule" } | null,
 //!   "ratios": { "<run key>.<name>": { "numerator", "denominator", "statistic": "p50",
 //!                                      "value": f64 | null } },
 //!   "goals": [ { "name", "description", "value": f64 | null, "target": f64,
@@ -221,6 +223,10 @@ pub struct BenchReport {
     /// configuration flew once more ([`BenchReport::add_loaded_baseline`]).
     #[serde(default)]
     pub loaded_baselines: BTreeMap<String, LoadedBaseline>,
+    /// Timer lateness measured before the runs and the scheduled spin's
+    /// margin (`null` if not measured).
+    #[serde(default)]
+    pub timer: Option<crate::timer::TimerReport>,
     /// Ratios by `"<run key>.<ratio name>"`.
     pub ratios: BTreeMap<String, Ratio>,
     /// Issue 5's goals.
@@ -248,6 +254,7 @@ impl BenchReport {
             runs,
             baselines,
             loaded_baselines: BTreeMap::new(),
+            timer: None,
             ratios: BTreeMap::new(),
             goals: Vec::new(),
         };
@@ -592,6 +599,23 @@ impl BenchReport {
                 }
             }
             out.push('\n');
+        }
+        if let Some(t) = &self.timer {
+            let _ = writeln!(
+                out,
+                "== Timer lateness (clock_nanosleep to absolute deadlines every {} µs, slack {} ns) ==",
+                t.period_ns / 1_000,
+                t.timer_slack_ns
+            );
+            out.push_str(&format_table(&[(
+                crate::timer::TIMER_LATENESS_NAME,
+                &t.lateness,
+            )]));
+            let _ = writeln!(
+                out,
+                "  scheduled spin margin: {} µs ({})\n",
+                t.spin_margin_us, t.margin_rule
+            );
         }
         if !self.ratios.is_empty() {
             let _ = writeln!(out, "== Ratios ==");

@@ -10,7 +10,14 @@
 //!   latency (sub-µs detection), one core at 100 %. Publishers pay nothing.
 //! - [`WaitStrategy::SleepSpin`]: sleeps until `spin_us` before the deadline,
 //!   then spins: for loops whose data arrives at a known time; data arriving
-//!   during the sleep is noticed when the sleep ends.
+//!   during the sleep is noticed when the sleep ends. With an expected
+//!   arrival time, [`Waiter::wait_expected`] is a *scheduled spin*: sleep on
+//!   an absolute deadline to `spin_us` before the expected arrival, spin
+//!   until it lands (at most until `spin_us` after it), then fall back to
+//!   sleep-polling in `spin_us` slices until the deadline. `spin_us` is the
+//!   margin that must absorb the timer's wake-up lateness (`kestrel bench`
+//!   measures it). A sleep-spin waiter sets its thread's timer slack to 1 ns
+//!   (Linux' default 50 µs would add up to 50 µs to every sleep).
 //!
 //! Every strategy returns [`WaitOutcome::Terminated`] promptly after SIGINT or
 //! SIGTERM (blocking sleeps are cut into slices of at most
@@ -132,6 +139,11 @@ pub struct Waiter {
 
 impl Waiter {
     pub(crate) fn new(strategy: WaitStrategy) -> Result<Self, WaitError> {
+        if matches!(strategy, WaitStrategy::SleepSpin { .. }) {
+            // SAFETY: PR_SET_TIMERSLACK only changes the calling thread's
+            // timer slack; no memory is passed. A refusal keeps the default.
+            let _ = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) };
+        }
         Ok(Self {
             strategy,
             entries: Vec::new(),
@@ -261,6 +273,79 @@ impl Waiter {
         }
     }
 
+    /// Wait for data that is expected to land at `expected_ns` (absolute
+    /// `CLOCK_MONOTONIC` ns; `None`: nothing is expected before the deadline),
+    /// giving up at `deadline_ns`. Outcomes as [`Waiter::wait_until`].
+    ///
+    /// [`WaitStrategy::SleepSpin`] `{ spin_us }` makes this a scheduled spin:
+    /// 1. sleep (absolute deadline) until `expected − spin_us`;
+    /// 2. spin on the queues until the data lands, at most until
+    ///    `expected + spin_us` (so at most `2 · spin_us` of spinning per wait);
+    /// 3. late data: sleep-poll in slices of `2 · spin_us` (at least 50 µs)
+    ///    until the deadline.
+    ///
+    /// `expected_ns = None`: one sleep to the deadline (no spin), then
+    /// [`WaitOutcome::Ready`] if data came meanwhile.
+    ///
+    /// Data already queued returns at once. The other strategies ignore
+    /// `expected_ns` ([`Waiter::wait_until`]`(deadline_ns)`).
+    pub fn wait_expected(
+        &mut self,
+        expected_ns: Option<u64>,
+        deadline_ns: u64,
+    ) -> Result<WaitOutcome, WaitError> {
+        let WaitStrategy::SleepSpin { spin_us } = self.strategy else {
+            return self.wait_until(deadline_ns);
+        };
+        if self.entries.is_empty() {
+            return Ok(self.sleep_until(deadline_ns));
+        }
+        let margin = u64::from(spin_us.max(1)) * 1_000;
+        let Some(e) = expected_ns else {
+            // Nothing due: one sleep to the deadline, then take what came.
+            if !self.any_ready()? {
+                match self.sleep_until_no_spin(deadline_ns) {
+                    WaitOutcome::Terminated => return Ok(WaitOutcome::Terminated),
+                    _ => {}
+                }
+            }
+            return Ok(if self.any_ready()? {
+                WaitOutcome::Ready
+            } else {
+                WaitOutcome::Timeout
+            });
+        };
+        let spin_to = e.saturating_add(margin).min(deadline_ns);
+        let spin_from = e.saturating_sub(margin).min(spin_to);
+        // Late data is polled in slices of twice the margin (at least 50 µs).
+        let poll_ns = (2 * margin).max(50_000);
+        let mut spins = 0u32;
+        loop {
+            if termination_requested() {
+                return Ok(WaitOutcome::Terminated);
+            }
+            if self.any_ready()? {
+                return Ok(WaitOutcome::Ready);
+            }
+            let now = now_ns();
+            if now >= deadline_ns {
+                return Ok(WaitOutcome::Timeout);
+            }
+            if now < spin_from {
+                sleep_until_ns_or_signal(spin_from.min(now + SIGNAL_SLICE_NS));
+            } else if now < spin_to {
+                if let Some(out) = spin_until_ready(self, spin_to, &mut spins)? {
+                    if out == WaitOutcome::Ready {
+                        return Ok(out);
+                    }
+                }
+            } else {
+                // Late data: sleep-poll.
+                sleep_until_ns_or_signal((now + poll_ns).min(deadline_ns));
+            }
+        }
+    }
+
     /// Block up to `slice_ns` (exact, ns) until a listener is notified, then
     /// drain the notifications (non-blocking) so the next wait blocks again.
     /// `Some(outcome)` ends the wait: a signal (`EINTR`) that is a
@@ -327,6 +412,20 @@ impl Waiter {
             }
         }
         Ok(None)
+    }
+
+    /// Sleep until `deadline_ns` without spinning (signal slices).
+    fn sleep_until_no_spin(&self, deadline_ns: u64) -> WaitOutcome {
+        loop {
+            if termination_requested() {
+                return WaitOutcome::Terminated;
+            }
+            let now = now_ns();
+            if now >= deadline_ns {
+                return WaitOutcome::Timeout;
+            }
+            sleep_until_ns_or_signal(deadline_ns.min(now + SIGNAL_SLICE_NS));
+        }
     }
 
     /// Sleep (or spin, per strategy) until `deadline_ns`, ignoring data:
@@ -488,6 +587,64 @@ mod tests {
             }
         });
         assert!(!rescued, "a wait blocked until the rescue notification");
+    }
+
+    #[test]
+    fn scheduled_spin_outcomes() {
+        let inst = instance("sched");
+        let b = Bus::open(&BusOptions::new(&inst, "n")).unwrap();
+        let mut p = b.publisher_on::<LockstepAck>("a").unwrap();
+        let mut s = b.subscriber_on::<LockstepAck>("a").unwrap();
+        let mut w = b.waiter(WaitStrategy::SleepSpin { spin_us: 50 }).unwrap();
+        w.attach(&s).unwrap();
+        // Nothing expected, nothing comes: one sleep to the deadline.
+        for expected in [None, Some(now_ns() + 300_000), Some(now_ns() - 5_000_000)] {
+            let d = now_ns() + 1_000_000;
+            assert_eq!(w.wait_expected(expected, d).unwrap(), WaitOutcome::Timeout);
+            assert!(now_ns() >= d, "returned before the deadline ({expected:?})");
+        }
+        // Queued data returns at once, whatever is expected.
+        p.publish(&LockstepAck::default()).unwrap();
+        let far = now_ns() + 10_000_000_000;
+        for expected in [None, Some(far), Some(now_ns())] {
+            assert_eq!(
+                w.wait_expected(expected, far).unwrap(),
+                WaitOutcome::Ready,
+                "{expected:?}"
+            );
+        }
+        assert!(s.receive().unwrap().is_some());
+        drop(p); // one publisher per topic: the helper's is next
+        // Data published while waiting is found (by the spin, or late by the
+        // sleep-poll) before the deadline.
+        let (done_tx, done_rx) = std::sync::mpsc::channel::<()>();
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel::<()>();
+        let inst2 = inst.clone();
+        let h = std::thread::spawn(move || {
+            let b = Bus::open(&BusOptions::new(&inst2, "helper")).unwrap();
+            let mut p = b.publisher_on::<LockstepAck>("a").unwrap();
+            ready_tx.send(()).unwrap();
+            // Publish a little after the waiter starts (ordering only).
+            std::thread::sleep(Duration::from_millis(2));
+            p.publish(&LockstepAck::default()).unwrap();
+            // Keep the publisher (and its sample) until the waiter is done.
+            let _ = done_rx.recv_timeout(GUARD);
+        });
+        ready_rx.recv().unwrap();
+        let d = now_ns() + 3_000_000_000;
+        let expected = now_ns() + 2_000_000;
+        assert_eq!(
+            w.wait_expected(Some(expected), d).unwrap(),
+            WaitOutcome::Ready
+        );
+        assert!(now_ns() < d);
+        // Other strategies ignore the expectation.
+        let mut e = b.waiter(WaitStrategy::Poll).unwrap();
+        e.attach(&s).unwrap();
+        let d = now_ns() + 200_000;
+        assert_eq!(e.wait_expected(None, d).unwrap(), WaitOutcome::Ready);
+        let _ = done_tx.send(());
+        h.join().unwrap();
     }
 
     #[test]

@@ -88,6 +88,10 @@ pub struct BenchArgs {
     /// Camera rate, Hz (default: the configuration's).
     #[arg(long, value_name = "R")]
     pub camera_rate_hz: Option<f64>,
+    /// Scheduled-spin margin of the sleep_spin runs, µs (`stack.spin_us`);
+    /// default: from the timer lateness measured first (2 × p90 + 50 µs, 50..=200).
+    #[arg(long, value_name = "US")]
+    pub spin_margin_us: Option<u32>,
     /// Skip the raw-iceoryx2 / UDS / UDP baselines.
     #[arg(long)]
     pub no_baselines: bool,
@@ -156,6 +160,9 @@ fn run_config(
         "wait_strategy".into(),
         kestrel_bench::wait_key(spec.wait_strategy).into(),
     );
+    if let WaitStrategy::SleepSpin { spin_us } = spec.wait_strategy {
+        stack.insert("spin_us".into(), i64::from(spin_us).into());
+    }
     table(&mut t, "scenario").insert(
         "duration_s".into(),
         (plan.warmup_s + plan.duration_s + extra_s).into(),
@@ -334,8 +341,49 @@ fn run_stack_in(
 /// Bad options or configuration (exit code 2), a failed run or baseline.
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     let cfg = load_config(&args.config, None, Some(TimingArg::Realtime), None)?;
-    let plan = plan_of(args, &cfg);
+    let mut plan = plan_of(args, &cfg);
     plan.validate().map_err(|e| UsageError(e.to_string()))?;
+    if let Some(m) = args.spin_margin_us
+        && !(1..=1_000_000).contains(&m)
+    {
+        return Err(UsageError(format!(
+            "--spin-margin-us = {m}: must be 1..=1000000 µs (the scheduled spin's margin)"
+        ))
+        .into());
+    }
+    // Timer lateness first (nothing of the bench runs yet), at the IMU period.
+    let period_ns = (1e9 / plan.imu_rate_hz).round() as u64;
+    let samples = ((plan.duration_s.min(3.0)) * plan.imu_rate_hz)
+        .round()
+        .max(100.0) as u64;
+    eprintln!(
+        "kestrel bench: timer lateness ({samples} sleeps of {} µs)",
+        period_ns / 1_000
+    );
+    let lateness = kestrel_bench::timer::measure_timer_lateness(period_ns, samples)?;
+    let (margin, rule) = match args.spin_margin_us {
+        Some(m) => (m, "--spin-margin-us".to_string()),
+        None => (
+            kestrel_bench::timer::margin_us(&lateness.summary()),
+            format!(
+                "2 x measured p90 + 50 µs, clamped to {}..={} µs",
+                kestrel_bench::timer::MARGIN_MIN_US,
+                kestrel_bench::timer::MARGIN_MAX_US
+            ),
+        ),
+    };
+    for w in &mut plan.wait_strategies {
+        if let WaitStrategy::SleepSpin { spin_us } = w {
+            *spin_us = margin;
+        }
+    }
+    let timer = kestrel_bench::timer::TimerReport {
+        period_ns,
+        timer_slack_ns: kestrel_bench::timer::TIMER_SLACK_NS,
+        lateness: lateness.summary(),
+        spin_margin_us: margin,
+        margin_rule: rule,
+    };
     let text = std::fs::read_to_string(&args.config)
         .with_context(|| format!("cannot read {}", args.config.display()))?;
     let base: toml::Table =
@@ -399,6 +447,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     for (key, b, covered) in &loaded {
         report.add_loaded_baseline(key, b, *covered);
     }
+    report.timer = Some(timer);
+    lateness.write_log_file(&out)?;
     print!("{}", report.to_terminal());
     let json = out.join("bench.json");
     report

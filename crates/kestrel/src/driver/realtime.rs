@@ -1,9 +1,15 @@
 //! The realtime driver: each process on `CLOCK_MONOTONIC`, woken by its
 //! node's [`Trigger`] with the configured wait strategy.
 //!
-//! - `Sample(port)`: wait for the port (deadline: the next sample's expected
-//!   arrival, at least half a period ahead); a timeout is a step with no
-//!   trigger sample (the node's watchdogs run).
+//! - `Sample(port)`: wait for the port (expected: the previous sample's
+//!   arrival + one period; deadline: half a period after that, at least
+//!   half a period ahead); a timeout is a step with no trigger sample (the
+//!   node's watchdogs run). A sample a little late therefore does not cause
+//!   an extra wake-up and step. With `sleep_spin` the wait is a scheduled
+//!   spin around the expected arrival ([`kestrel_bus::Waiter::wait_expected`]).
+//! - The owner with `sleep_spin`: a scheduled spin before each plant tick
+//!   that samples the IMU, and around the expected arrival of the command
+//!   answering it ([`SpinSchedule`]).
 //! - `Period`: absolute-deadline pacing at the node's period.
 //! - `PlantTick` (the owner, [`run_owner`]): the plant on absolute deadlines
 //!   after holding the vehicle "on the stand" until the first armed command.
@@ -70,7 +76,15 @@ pub fn run<N: Node + ?Sized, O: Observer>(
     loop {
         let outcome = match pacer.as_mut() {
             Some(p) => waiter.sleep_until(p.next_deadline_ns()),
-            None => waiter.wait_until(expected_ns.max(now_ns() + period_ns / 2))?,
+            None => {
+                let deadline = (expected_ns + period_ns / 2).max(now_ns() + period_ns / 2);
+                if trigger_port == Some(Port::Imu) {
+                    // The fast loop: a scheduled spin with sleep_spin.
+                    waiter.wait_expected(Some(expected_ns), deadline)?
+                } else {
+                    waiter.wait_until(deadline)?
+                }
+            }
         };
         if outcome == WaitOutcome::Terminated || env.stopping() {
             return Ok(());
@@ -93,9 +107,87 @@ pub fn run<N: Node + ?Sized, O: Observer>(
         node.step(Phase::Step, wake_ns, &inbox, &mut out);
         finish_step(node, ports, &decl, now_ns(), &mut out, obs)?;
         let arrival = trigger_port.and_then(|p| trigger_time(p, &inbox));
-        expected_ns = arrival.map_or(now_ns() + period_ns, |t| t + period_ns);
+        // No trigger sample (timeout): keep the phase, the next one is due a
+        // period after the missed one.
+        expected_ns = arrival.map_or((expected_ns + period_ns).max(now_ns()), |t| t + period_ns);
         obs.counters(trigger_port.map_or(0, |p| ports.lost(p)), overruns);
         unsupervised.check(env, node, wake_ns, arrival.is_some() || pacer.is_some())?;
+    }
+}
+
+/// io's scheduled spin with `sleep_spin` (off otherwise): when the next IMU
+/// sample is due (previous IMU tick + the IMU period in ticks) io spins into
+/// that plant tick, and after publishing an IMU sample it expects the
+/// answering command at the publish time + the last observed answer delay.
+#[derive(Debug)]
+pub struct SpinSchedule {
+    tick: Option<kestrel_bus::Waiter>,
+    imu_period_ticks: u64,
+    last_imu_tick: Option<u64>,
+    imu_published_ns: Option<u64>,
+    answer_delay_ns: u64,
+}
+
+impl SpinSchedule {
+    /// First guess of the IMU publish → command arrival delay, ns.
+    pub const INITIAL_ANSWER_DELAY_NS: u64 = 40_000;
+    /// Longest answer delay taken into the estimate, ns.
+    pub const MAX_ANSWER_DELAY_NS: u64 = 200_000;
+
+    fn new(env: &Env<'_>) -> anyhow::Result<Self> {
+        let strategy = crate::process::wait_strategy(env.cfg);
+        let tick = match strategy {
+            kestrel_bus::WaitStrategy::SleepSpin { .. } => Some(env.bus.waiter(strategy)?),
+            _ => None,
+        };
+        Ok(Self {
+            tick,
+            imu_period_ticks: env.cfg.imu_period_ticks().max(1),
+            last_imu_tick: None,
+            imu_published_ns: None,
+            answer_delay_ns: Self::INITIAL_ANSWER_DELAY_NS,
+        })
+    }
+
+    /// When the command answering the newest IMU sample should land, if one
+    /// is outstanding.
+    fn expected_command_ns(&self) -> Option<u64> {
+        self.imu_published_ns.map(|p| p + self.answer_delay_ns)
+    }
+
+    /// Tick `k`'s samples were published at `now`, an IMU sample among them
+    /// if `imu` (else no command is expected until the next IMU sample).
+    fn on_published(&mut self, k: u64, now: u64, imu: bool) {
+        if imu {
+            self.last_imu_tick = Some(k);
+            self.imu_published_ns = Some(now);
+        } else {
+            self.imu_published_ns = None;
+        }
+    }
+
+    /// A command was taken at `now` while waiting between ticks.
+    fn on_command(&mut self, now: u64) {
+        if let Some(p) = self.imu_published_ns.take() {
+            // Smoothed (3/4 old, 1/4 new), each observation clamped so one
+            // late answer cannot push the expectation away.
+            let d = now.saturating_sub(p).min(Self::MAX_ANSWER_DELAY_NS);
+            self.answer_delay_ns = (3 * self.answer_delay_ns + d) / 4;
+        }
+    }
+
+    /// Before waiting for plant tick `k` due at `deadline_ns`: spin into it
+    /// if it samples the IMU.
+    fn before_tick(&mut self, k: u64, deadline_ns: u64) {
+        let due = self
+            .last_imu_tick
+            .is_none_or(|l| k >= l + self.imu_period_ticks);
+        if let Some(w) = self.tick.as_mut()
+            && due
+        {
+            // Terminated is seen by the caller's `env.stopping()`.
+            let _ = w.sleep_until(deadline_ns);
+        }
     }
 }
 
@@ -156,13 +248,14 @@ pub fn run_owner<B: IoBackend, S: IoBackend, O: Observer>(
         None
     };
     let mut hold = Batch::<ActuatorCommand, HOLD_CAPACITY>::default();
+    let mut spin = SpinSchedule::new(env)?;
     let mut k: u64 = 0;
     while k < n {
         obs.loop_end();
         if let Some(w) = receipt.as_mut() {
             let until = pacer.next_deadline_ns().saturating_sub(RECEIPT_GUARD_NS);
             while hold.len() < HOLD_CAPACITY && now_ns() < until {
-                let outcome = w.wait_until(until)?;
+                let outcome = w.wait_expected(spin.expected_command_ns(), until)?;
                 obs.on_wake(now_ns());
                 if outcome != WaitOutcome::Ready {
                     break;
@@ -173,11 +266,14 @@ pub fn run_owner<B: IoBackend, S: IoBackend, O: Observer>(
                         .and_then(|s| s.receive().transpose())
                         .transpose()?
                 {
-                    obs.on_command_receipt(&c, now_ns());
+                    let now = now_ns();
+                    obs.on_command_receipt(&c, now);
+                    spin.on_command(now);
                     hold.push(c);
                 }
             }
         }
+        spin.before_tick(k, pacer.next_deadline_ns());
         let tick = pacer.wait_next();
         obs.loop_begin(tick);
         if env.stopping() {
@@ -207,6 +303,7 @@ pub fn run_owner<B: IoBackend, S: IoBackend, O: Observer>(
             obs.before_publish(now_ns(), &mut sensed);
             ports.publish(&decl, &sensed)?;
             let now = now_ns();
+            spin.on_published(k, now, !sensed.imu.is_empty());
             for c in hold.as_slice() {
                 inbox.command.push(*c);
             }
