@@ -176,18 +176,50 @@ impl SpinSchedule {
         }
     }
 
-    /// Before waiting for plant tick `k` due at `deadline_ns`: spin into it
-    /// if it samples the IMU.
-    fn before_tick(&mut self, k: u64, deadline_ns: u64) {
-        let due = self
-            .last_imu_tick
-            .is_none_or(|l| k >= l + self.imu_period_ticks);
-        if let Some(w) = self.tick.as_mut()
-            && due
-        {
-            // Terminated is seen by the caller's `env.stopping()`.
-            let _ = w.sleep_until(deadline_ns);
+    /// Whether the spin is on and plant tick `k` samples the IMU.
+    fn spins_into(&self, k: u64) -> bool {
+        self.tick.is_some()
+            && self
+                .last_imu_tick
+                .is_none_or(|l| k >= l + self.imu_period_ticks)
+    }
+
+    /// Until when io may wait for commands before plant tick `k` due at
+    /// `deadline_ns`: [`RECEIPT_GUARD_NS`] before it, and also the spin's
+    /// margin before it when io spins into that tick (so the sleep's own
+    /// lateness does not eat the spin).
+    fn receipt_until(&self, k: u64, deadline_ns: u64) -> u64 {
+        let margin = match self.tick.as_ref().map(|w| w.strategy()) {
+            Some(kestrel_bus::WaitStrategy::SleepSpin { spin_us }) if self.spins_into(k) => {
+                u64::from(spin_us) * 1_000
+            }
+            _ => 0,
+        };
+        deadline_ns.saturating_sub(RECEIPT_GUARD_NS + margin)
+    }
+
+    /// Wait for plant tick `k`: spin into it if it samples the IMU (the
+    /// pacer then sees its deadline reached on time), else the pacer's sleep.
+    fn wait_tick(&mut self, k: u64, pacer: &mut kestrel_rt::Pacer) -> kestrel_rt::Tick {
+        let spin = self.spins_into(k);
+        match self.tick.as_mut() {
+            Some(w) if spin => pacer.wait_next_with(&mut SpinClock(w)),
+            _ => pacer.wait_next(),
         }
+    }
+}
+
+/// The pacer's clock with a sleep-spin waiter's sleep: sleep to the margin
+/// before the deadline, then spin onto it.
+struct SpinClock<'a>(&'a mut kestrel_bus::Waiter);
+
+impl kestrel_rt::Clock for SpinClock<'_> {
+    fn now_ns(&mut self) -> u64 {
+        now_ns()
+    }
+    fn sleep_until_ns(&mut self, deadline_ns: u64) {
+        // Terminated is seen by the caller's `env.stopping()`.
+        let _ = self.0.sleep_until(deadline_ns);
     }
 }
 
@@ -253,7 +285,7 @@ pub fn run_owner<B: IoBackend, S: IoBackend, O: Observer>(
     while k < n {
         obs.loop_end();
         if let Some(w) = receipt.as_mut() {
-            let until = pacer.next_deadline_ns().saturating_sub(RECEIPT_GUARD_NS);
+            let until = spin.receipt_until(k, pacer.next_deadline_ns());
             while hold.len() < HOLD_CAPACITY && now_ns() < until {
                 let outcome = w.wait_expected(spin.expected_command_ns(), until)?;
                 obs.on_wake(now_ns());
@@ -273,8 +305,7 @@ pub fn run_owner<B: IoBackend, S: IoBackend, O: Observer>(
                 }
             }
         }
-        spin.before_tick(k, pacer.next_deadline_ns());
-        let tick = pacer.wait_next();
+        let tick = spin.wait_tick(k, &mut pacer);
         obs.loop_begin(tick);
         if env.stopping() {
             return Ok(false);
