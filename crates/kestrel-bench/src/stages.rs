@@ -158,12 +158,15 @@ pub enum StageError {
     Histogram(#[from] HistogramError),
 }
 
+/// The rows of a stamp log and its overflow count.
+pub type StampRows<const N: usize> = (Vec<[u64; N]>, u64);
+
 /// Read a stamp log written by [`StampLog::write_csv`]: rows and overflow.
 /// A missing file reads as `None`.
 ///
 /// # Errors
 /// Unreadable file or malformed line.
-pub fn read_csv<const N: usize>(path: &Path) -> Result<Option<(Vec<[u64; N]>, u64)>, StageError> {
+pub fn read_csv<const N: usize>(path: &Path) -> Result<Option<StampRows<N>>, StageError> {
     let text = match std::fs::read_to_string(path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),

@@ -303,11 +303,10 @@ impl Waiter {
         let margin = u64::from(spin_us.max(1)) * 1_000;
         let Some(e) = expected_ns else {
             // Nothing due: one sleep to the deadline, then take what came.
-            if !self.any_ready()? {
-                match self.sleep_until_no_spin(deadline_ns) {
-                    WaitOutcome::Terminated => return Ok(WaitOutcome::Terminated),
-                    _ => {}
-                }
+            if !self.any_ready()?
+                && self.sleep_until_no_spin(deadline_ns) == WaitOutcome::Terminated
+            {
+                return Ok(WaitOutcome::Terminated);
             }
             return Ok(if self.any_ready()? {
                 WaitOutcome::Ready
@@ -334,10 +333,8 @@ impl Waiter {
             if now < spin_from {
                 sleep_until_ns_or_signal(spin_from.min(now + SIGNAL_SLICE_NS));
             } else if now < spin_to {
-                if let Some(out) = spin_until_ready(self, spin_to, &mut spins)? {
-                    if out == WaitOutcome::Ready {
-                        return Ok(out);
-                    }
+                if let Some(WaitOutcome::Ready) = spin_until_ready(self, spin_to, &mut spins)? {
+                    return Ok(WaitOutcome::Ready);
                 }
             } else {
                 // Late data: sleep-poll.
