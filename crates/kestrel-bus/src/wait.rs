@@ -14,7 +14,7 @@
 //!   arrival time, [`Waiter::wait_expected`] is a *scheduled spin*: sleep on
 //!   an absolute deadline to `spin_us` before the expected arrival, spin
 //!   until it lands (at most until `spin_us` after it), then fall back to
-//!   sleep-polling in `spin_us` slices until the deadline. `spin_us` is the
+//!   sleep-polling in `spin_us / 4` slices (≥ 20 µs) until the deadline. `spin_us` is the
 //!   margin that must absorb the timer's wake-up lateness (`kestrel bench`
 //!   measures it). A sleep-spin waiter sets its thread's timer slack to 1 ns
 //!   (Linux' default 50 µs would add up to 50 µs to every sleep).
@@ -281,8 +281,10 @@ impl Waiter {
     /// 1. sleep (absolute deadline) until `expected − spin_us`;
     /// 2. spin on the queues until the data lands, at most until
     ///    `expected + spin_us` (so at most `2 · spin_us` of spinning per wait);
-    /// 3. late data: sleep-poll in slices of `2 · spin_us` (at least 50 µs)
-    ///    until the deadline.
+    /// 3. late data: sleep-poll in slices of `spin_us / 4` (at least 20 µs)
+    ///    until the deadline (without bus events there is nothing to block on;
+    ///    each slice is one more wake-up, so a margin that catches most
+    ///    samples matters).
     ///
     /// `expected_ns = None`: one sleep to the deadline (no spin), then
     /// [`WaitOutcome::Ready`] if data came meanwhile.
@@ -316,8 +318,8 @@ impl Waiter {
         };
         let spin_to = e.saturating_add(margin).min(deadline_ns);
         let spin_from = e.saturating_sub(margin).min(spin_to);
-        // Late data is polled in slices of twice the margin (at least 50 µs).
-        let poll_ns = (2 * margin).max(50_000);
+        // Late data is polled in slices of a quarter margin (at least 20 µs).
+        let poll_ns = (margin / 4).max(20_000);
         let mut spins = 0u32;
         loop {
             if termination_requested() {
