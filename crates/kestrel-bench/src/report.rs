@@ -10,13 +10,22 @@
 //!   "message_bytes": 96,
 //!   "runs": [ { "key": "poll", "wait_strategy": "poll" | "event" | {"sleep_spin": {"spin_us": N}},
 //!               "rt": { "requested": bool, "applied": bool, "detail": "..." },
-//!               "histograms": { "hop.imu_to_attitude": SUMMARY, "e2e.sensor_to_motor": SUMMARY, ... },
+//!               "histograms": { "hop.imu_to_attitude": SUMMARY, "e2e.sensor_to_motor": SUMMARY,
+//!                               "stage.<stage>": SUMMARY (crate::stages::STAGE_NAMES), "stage.sum": SUMMARY, ... },
 //!               "loops": { "<process>": { "rate_hz", "period_ns", "iterations", "overruns",
-//!                                         "missed_periods", "unrecorded_hops" } } } ],
+//!                                         "missed_periods", "unrecorded_hops", "wakeups", "activity_s",
+//!                                         "wakeups_per_s", "voluntary_switches_per_s",
+//!                                         "involuntary_switches_per_s", "cpu_share" } },
+//!               "stage_check": { "io_samples", "attitude_samples", "joined", "unmatched_io",
+//!                                "mismatched", "out_of_order", "sum_mismatches", "overflow" } | null } ],
 //!   "baselines": { "<transport>.<wait>" (e.g. "iceoryx2.poll", "uds.block"):
 //!                  { "transport", "wait", "rate_hz", "message_bytes",
 //!                    "one_hop": SUMMARY, "two_hop": SUMMARY, "rt": "...", "peer_rt_applied": bool,
 //!                    "interrupted": bool } },
+//!   "loaded_baselines": { "<run key>" (event runs): { "baseline": { same keys as a baseline },
+//!                                                   "inside_flight": bool } },
+//!   "timer": { "period_ns", "timer_slack_ns", "lateness": SUMMARY, "spin_margin_us",
+//!              "margin_rule" } | null,
 //!   "ratios": { "<run key>.<name>": { "numerator", "denominator", "statistic": "p50",
 //!                                      "value": f64 | null } },
 //!   "goals": [ { "name", "description", "value": f64 | null, "target": f64,
@@ -25,10 +34,17 @@
 //! SUMMARY = { "p50_ns", "p90_ns", "p99_ns", "p999_ns", "max_ns", "min_ns", "mean_ns", "count", "lost" }
 //! ```
 //! Ratio names per run: `sensor_to_motor_vs_iceoryx2_two_hop` (Kestrel / raw),
+//! `sensor_to_motor_p99_vs_iceoryx2_two_hop_p99` (statistic `p99`), with a
+//! same-load baseline `sensor_to_motor_vs_loaded_iceoryx2_two_hop` and
+//! `sensor_to_motor_p99_vs_loaded_iceoryx2_two_hop_p99` (goals
+//! `<run>.sensor_to_motor_within_2x_loaded_raw`, `<run>.sensor_to_motor_p99_within_3x_loaded_raw`),
 //! `imu_to_attitude_vs_iceoryx2_one_hop` (Kestrel / raw), `uds_two_hop_vs_sensor_to_motor`,
 //! `udp_two_hop_vs_sensor_to_motor`, `uds_one_hop_vs_imu_to_attitude`,
 //! `udp_one_hop_vs_imu_to_attitude` (baseline / Kestrel). Goals (reported, not
-//! enforced): `<run>.sensor_to_motor_within_2x_raw` (≤ 2), `<run>.poll_p99_us`
+//! enforced): `<run>.sensor_to_motor_within_2x_raw` (≤ 2),
+//! `<run>.sensor_to_motor_p99_within_3x_raw` (≤ 3), for sleep_spin runs
+//! `<run>.sleep_spin_p50_us` (≤ 10), `<run>.sleep_spin_p99_us` (≤ 100) and
+//! `<run>.cpu_share_io` / `<run>.cpu_share_attitude` (≤ 0.15), `<run>.poll_p99_us`
 //! (< 10 µs, poll runs only, on `hop.imu_to_attitude`), `<run>.uds_over_kestrel` and
 //! `<run>.udp_over_kestrel` (≥ 10, two-hop p50 over sensor→motor p50).
 
@@ -42,6 +58,7 @@ use crate::baseline::{BaselineResult, BaselineWait, Transport, baseline_key};
 use crate::histogram::{HistogramSet, LatencySummary};
 use crate::plan::{BenchPlan, RunSpec, wait_key};
 use crate::recorder::{HopId, LoopCounters};
+use crate::stages::{StageBreakdown, StageCheck};
 
 /// Schema name of the JSON document.
 pub const SCHEMA: &str = "kestrel.bench.v1";
@@ -70,6 +87,10 @@ pub struct RunReport {
     pub histograms: BTreeMap<String, LatencySummary>,
     /// Process → loop counters.
     pub loops: BTreeMap<String, LoopCounters>,
+    /// How the per-sample stage join of sensor→motor went (the `stage.*`
+    /// histograms); `null` when the processes wrote no stamp logs.
+    #[serde(default)]
+    pub stage_check: Option<StageCheck>,
 }
 
 impl RunReport {
@@ -88,7 +109,15 @@ impl RunReport {
             rt,
             histograms: histograms.summaries(),
             loops,
+            stage_check: None,
         }
+    }
+
+    /// Add the stage breakdown: its histograms (`stage.*`) and join counts.
+    pub fn with_stages(mut self, stages: &StageBreakdown) -> Self {
+        self.histograms.extend(stages.histograms.summaries());
+        self.stage_check = Some(stages.check);
+        self
     }
 
     fn hop(&self, id: HopId) -> Option<&LatencySummary> {
@@ -133,6 +162,15 @@ impl From<&BaselineResult> for BaselineReport {
             interrupted: r.interrupted,
         }
     }
+}
+
+/// A baseline measured under the stack's load.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LoadedBaseline {
+    /// The ping-pong's figures.
+    pub baseline: BaselineReport,
+    /// Its measured window lay entirely inside the stack's flight.
+    pub inside_flight: bool,
 }
 
 /// A ratio of two p50 figures.
@@ -180,6 +218,15 @@ pub struct BenchReport {
     pub runs: Vec<RunReport>,
     /// Baselines by `"<transport>.<wait>"`.
     pub baselines: BTreeMap<String, BaselineReport>,
+    /// Same-load baselines by run key: a raw iceoryx2 ping-pong (same
+    /// message size, rate and wait as the run) measured while the same stack
+    /// configuration flew once more ([`BenchReport::add_loaded_baseline`]).
+    #[serde(default)]
+    pub loaded_baselines: BTreeMap<String, LoadedBaseline>,
+    /// Timer lateness measured before the runs and the scheduled spin's
+    /// margin (`null` if not measured).
+    #[serde(default)]
+    pub timer: Option<crate::timer::TimerReport>,
     /// Ratios by `"<run key>.<ratio name>"`.
     pub ratios: BTreeMap<String, Ratio>,
     /// Issue 5's goals.
@@ -206,11 +253,27 @@ impl BenchReport {
             message_bytes: crate::baseline::MESSAGE_BYTES,
             runs,
             baselines,
+            loaded_baselines: BTreeMap::new(),
+            timer: None,
             ratios: BTreeMap::new(),
             goals: Vec::new(),
         };
         r.compute();
         r
+    }
+
+    /// Add the same-load baseline of run `run_key` (`inside_flight`: its
+    /// measured window lay inside the stack's flight) and recompute the
+    /// ratios and goals.
+    pub fn add_loaded_baseline(&mut self, run_key: &str, b: &BaselineResult, inside_flight: bool) {
+        self.loaded_baselines.insert(
+            run_key.to_string(),
+            LoadedBaseline {
+                baseline: BaselineReport::from(b),
+                inside_flight,
+            },
+        );
+        self.compute();
     }
 
     fn compute(&mut self) {
@@ -282,6 +345,23 @@ impl BenchReport {
                     ratio_of(one(t), i2a),
                 );
             }
+            let p99 = |s: Option<&LatencySummary>| s.map(|s| s.p99_ns);
+            let raw2_p99 = ratio_of(
+                p99(run.hop(HopId::SensorToMotor)),
+                base(Transport::Iceoryx2)
+                    .filter(|b| b.two_hop.count > 0)
+                    .map(|b| b.two_hop.p99_ns),
+            );
+            ratios.insert(
+                format!("{}.sensor_to_motor_p99_vs_iceoryx2_two_hop_p99", run.key),
+                Ratio {
+                    label: format!("sensor→motor p99 / raw iceoryx2 two-hop ({wk}) p99"),
+                    numerator: HopId::SensorToMotor.name().into(),
+                    denominator: bname(Transport::Iceoryx2, "two_hop"),
+                    statistic: "p99".into(),
+                    value: raw2_p99,
+                },
+            );
             let goal =
                 |name: String, description: String, value: Option<f64>, target: f64, cmp: &str| {
                     let met = value.map(|v| match cmp {
@@ -305,6 +385,83 @@ impl BenchReport {
                 2.0,
                 "<=",
             ));
+            goals.push(goal(
+                format!("{}.sensor_to_motor_p99_within_3x_raw", run.key),
+                "sensor→motor p99 / raw iceoryx2 two-hop p99".into(),
+                raw2_p99,
+                3.0,
+                "<=",
+            ));
+            if let Some(l) = self
+                .loaded_baselines
+                .get(&run.key)
+                .filter(|l| l.baseline.two_hop.count > 0)
+            {
+                let s2m = run.hop(HopId::SensorToMotor);
+                let den = format!("loaded.{}.{}.two_hop", run.key, l.baseline.transport.key());
+                let mut values = [None, None];
+                for (i, (stat, target)) in [("p50", 2.0), ("p99", 3.0)].into_iter().enumerate() {
+                    let pick = |s: &LatencySummary| if i == 0 { s.p50_ns } else { s.p99_ns };
+                    let v = ratio_of(s2m.map(pick), Some(pick(&l.baseline.two_hop)));
+                    values[i] = v;
+                    let suffix = if i == 0 { "" } else { "_p99" };
+                    ratios.insert(
+                        format!(
+                            "{}.sensor_to_motor{suffix}_vs_loaded_iceoryx2_two_hop{suffix}",
+                            run.key
+                        ),
+                        Ratio {
+                            label: format!(
+                                "sensor→motor {stat} / same-load raw iceoryx2 two-hop ({}) {stat}",
+                                l.baseline.wait.key()
+                            ),
+                            numerator: HopId::SensorToMotor.name().into(),
+                            denominator: den.clone(),
+                            statistic: stat.into(),
+                            value: v,
+                        },
+                    );
+                    goals.push(goal(
+                        format!(
+                            "{}.sensor_to_motor{suffix}_within_{target}x_loaded_raw",
+                            run.key
+                        ),
+                        format!("sensor→motor {stat} / same-load raw iceoryx2 two-hop {stat}"),
+                        v,
+                        target,
+                        "<=",
+                    ));
+                }
+            }
+            if matches!(run.wait_strategy, WaitStrategy::SleepSpin { .. }) {
+                let s2m = run.hop(HopId::SensorToMotor);
+                goals.push(goal(
+                    format!("{}.sleep_spin_p50_us", run.key),
+                    "sensor→motor p50 with the scheduled spin, µs".into(),
+                    s2m.map(|s| s.p50_ns as f64 / 1e3),
+                    10.0,
+                    "<=",
+                ));
+                goals.push(goal(
+                    format!("{}.sleep_spin_p99_us", run.key),
+                    "sensor→motor p99 with the scheduled spin, µs".into(),
+                    s2m.map(|s| s.p99_ns as f64 / 1e3),
+                    100.0,
+                    "<=",
+                ));
+                for p in ["io", "attitude"] {
+                    goals.push(goal(
+                        format!("{}.cpu_share_{p}", run.key),
+                        format!("{p}'s CPU share (process CPU / wall) while spinning"),
+                        run.loops
+                            .get(p)
+                            .filter(|c| c.activity_s > 0.0)
+                            .map(|c| c.cpu_share),
+                        0.15,
+                        "<=",
+                    ));
+                }
+            }
             if matches!(run.wait_strategy, WaitStrategy::Poll) {
                 goals.push(goal(
                     format!("{}.poll_p99_us", run.key),
@@ -367,11 +524,31 @@ impl BenchReport {
                 .map(|(k, v)| (k.as_str(), v))
                 .collect();
             out.push_str(&format_table(&rows));
+            if let Some(c) = &run.stage_check {
+                let _ = writeln!(
+                    out,
+                    "  stages: {} of {} io samples joined with attitude's stamps, {} unmatched, {} mismatched, {} out of order, {} sums ≠ sensor→motor, {} overflowed",
+                    c.joined,
+                    c.io_samples,
+                    c.unmatched_io,
+                    c.mismatched,
+                    c.out_of_order,
+                    c.sum_mismatches,
+                    c.overflow
+                );
+            }
             for (p, c) in &run.loops {
                 let _ = writeln!(
                     out,
-                    "  loop {p}: {} iterations at {} Hz, {} overruns, {} missed periods",
-                    c.iterations, c.rate_hz, c.overruns, c.missed_periods
+                    "  loop {p}: {} iterations at {} Hz, {} overruns, {} missed periods; {:.0} wake-ups/s, {:.0} voluntary + {:.0} involuntary switches/s, CPU {:.1} %",
+                    c.iterations,
+                    c.rate_hz,
+                    c.overruns,
+                    c.missed_periods,
+                    c.wakeups_per_s,
+                    c.voluntary_switches_per_s,
+                    c.involuntary_switches_per_s,
+                    c.cpu_share * 100.0
                 );
             }
             out.push('\n');
@@ -392,6 +569,53 @@ impl BenchReport {
                 names.iter().map(|(k, v)| (k.as_str(), *v)).collect();
             out.push_str(&format_table(&rows));
             out.push('\n');
+        }
+        if !self.loaded_baselines.is_empty() {
+            let _ = writeln!(
+                out,
+                "== Same-load baselines (raw ping-pong while the stack flies) =="
+            );
+            let names: Vec<(String, &LatencySummary)> = self
+                .loaded_baselines
+                .iter()
+                .flat_map(|(k, l)| {
+                    let t = l.baseline.transport.key();
+                    let w = l.baseline.wait.key();
+                    [
+                        (format!("loaded.{k}.{t}.{w}.one_hop"), &l.baseline.one_hop),
+                        (format!("loaded.{k}.{t}.{w}.two_hop"), &l.baseline.two_hop),
+                    ]
+                })
+                .collect();
+            let rows: Vec<(&str, &LatencySummary)> =
+                names.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+            out.push_str(&format_table(&rows));
+            for (k, l) in &self.loaded_baselines {
+                if !l.inside_flight {
+                    let _ = writeln!(
+                        out,
+                        "  loaded.{k}: WARNING the measured window was not entirely inside the flight"
+                    );
+                }
+            }
+            out.push('\n');
+        }
+        if let Some(t) = &self.timer {
+            let _ = writeln!(
+                out,
+                "== Timer lateness (clock_nanosleep to absolute deadlines every {} µs, slack {} ns) ==",
+                t.period_ns / 1_000,
+                t.timer_slack_ns
+            );
+            out.push_str(&format_table(&[(
+                crate::timer::TIMER_LATENESS_NAME,
+                &t.lateness,
+            )]));
+            let _ = writeln!(
+                out,
+                "  scheduled spin margin: {} µs ({})\n",
+                t.spin_margin_us, t.margin_rule
+            );
         }
         if !self.ratios.is_empty() {
             let _ = writeln!(out, "== Ratios ==");

@@ -161,6 +161,8 @@ impl<'a> BenchObserver<'a> {
 impl Observer for BenchObserver<'_> {
     fn on_inputs(&mut self, now: u64, inbox: &Mailbox) {
         let b = &mut *self.hooks;
+        // Every wait of a sample- or period-driven loop ends in one step.
+        b.on_wake(now);
         match self.node {
             NodeId::Attitude => {
                 if let Some(sp) = inbox.attitude_setpoint.last() {
@@ -168,6 +170,7 @@ impl Observer for BenchObserver<'_> {
                 }
                 if let Some(imu) = inbox.imu.last() {
                     b.on_imu(imu.header.seq, imu.publish_ns, now);
+                    b.on_attitude_input(imu.header.seq, imu.header.stamp_ns, imu.publish_ns, now);
                     b.loop_begin_event(imu.publish_ns, now, 0);
                 }
             }
@@ -188,14 +191,17 @@ impl Observer for BenchObserver<'_> {
         }
     }
 
-    fn before_publish(&mut self, _now: u64, out: &mut Mailbox) {
+    fn before_publish(&mut self, now: u64, out: &mut Mailbox) {
         match self.node {
             NodeId::Attitude => {
                 for c in out.command.as_mut_slice() {
                     if c.header.source_stamp_ns != 0 {
-                        // The command's stamp is its publish time.
+                        // The command's stamp is its publish time; `now` is
+                        // when the step (law + mixer) returned.
                         c.header.stamp_ns = now_ns();
                         self.hooks.on_control_step(c.header.stamp_ns);
+                        self.hooks
+                            .on_attitude_publish(c.header.source_seq, now, c.header.stamp_ns);
                     }
                 }
             }
@@ -234,7 +240,14 @@ impl Observer for BenchObserver<'_> {
         self.hooks.on_command(c, now);
     }
 
+    fn on_wake(&mut self, now: u64) {
+        self.hooks.on_io_wake(now);
+    }
+
     fn loop_begin(&mut self, tick: Tick) {
+        // io: the pacer's wait for the plant tick returned.
+        self.hooks
+            .on_wake(tick.deadline_ns.saturating_add(tick.late_ns));
         self.hooks.loop_begin(tick);
     }
 
