@@ -11,7 +11,7 @@
 //! the run's wait strategy, rates, duration = warm-up + duration, a private
 //! bus instance, `[processes.*]` RT settings from `--priority`/`--cpus` when
 //! RT is on, none when off), each process records its hops and loop timing
-//! ([`crate::process::bench_hooks`]) into `OUT/<run>/hist/` (`.hlog` per
+//! ([`crate::driver::bench_hooks`]) into `OUT/<run>/hist/` (`.hlog` per
 //! histogram, `loop.<process>.json`, `rt.<process>.json`), and the flight
 //! files go to `OUT/<run>/flight/`. Then the transport baselines (raw
 //! iceoryx2, UDS, UDP; [`kestrel_bench::run_baselines`], peer = this
@@ -22,7 +22,8 @@
 //! percentile plots `OUT/latency_<run>.{svg,png}`.
 
 use crate::UsageError;
-use crate::process::{TimingArg, bench_hooks, load_config};
+use crate::driver::bench_hooks;
+use crate::process::{TimingArg, load_config};
 use anyhow::Context;
 use kestrel_bench::{
     BenchPlan, BenchReport, HistogramSet, PeerCommand, RtChoice, RtInfo, RunReport, RunSpec,

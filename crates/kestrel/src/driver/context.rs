@@ -7,7 +7,7 @@ use super::observe::{BenchObserver, StatusObserver, SystemdObserver};
 use super::ports::BusPorts;
 use super::status::StatusReporter;
 use super::{Both, Env};
-use crate::process::bench_hooks;
+use crate::driver::bench_hooks;
 use crate::process::{ProcessArgs, Role, load_config};
 use anyhow::Context;
 use kestrel_bus::{Bus, BusOptions, WaitStrategy};

@@ -14,6 +14,7 @@
 //! [`Trigger`]: kestrel_nodes::graph::Trigger
 //! [`Node`]: kestrel_nodes::graph::Node
 
+pub mod bench_hooks;
 pub mod context;
 pub mod lockstep;
 pub mod observe;

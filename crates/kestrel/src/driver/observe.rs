@@ -4,7 +4,7 @@
 
 use super::Observer;
 use super::status::StatusReporter;
-use crate::process::bench_hooks::BenchHooks;
+use crate::driver::bench_hooks::BenchHooks;
 use kestrel_bus::msg::{ActuatorCommand, mode};
 use kestrel_bus::now_ns;
 use kestrel_nodes::failsafe::TimedEvent;
@@ -142,7 +142,7 @@ pub fn note_command_latency(worst_ns: &mut u64, now_ns: u64, c: &ActuatorCommand
     }
 }
 
-/// `kestrel bench`'s hooks around a driver (see [`crate::process::bench_hooks`]
+/// `kestrel bench`'s hooks around a driver (see [`crate::driver::bench_hooks`]
 /// for what each hop measures). In bench mode the publishers stamp the actual
 /// publish time into the field each hop starts from.
 #[derive(Debug)]

@@ -48,7 +48,7 @@ pub struct ProcessArgs {
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub duration_s: Option<f64>,
     /// `kestrel bench`: record hop/loop histograms and write them to DIR at
-    /// exit (realtime only; see [`bench_hooks`]).
+    /// exit (realtime only; see [`crate::driver::bench_hooks`]).
     #[arg(long, value_name = "DIR", hide = true)]
     pub bench_dir: Option<PathBuf>,
     /// `kestrel bench`: record nothing during the first S wall-clock seconds.

@@ -41,7 +41,6 @@
 
 mod args;
 pub mod attitude;
-pub mod bench_hooks;
 pub mod guidance;
 pub mod io;
 mod role;

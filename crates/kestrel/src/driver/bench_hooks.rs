@@ -44,7 +44,7 @@
 //! (the held commands are applied at the same point, in the same order), so
 //! the simulated dynamics are unchanged.
 
-use super::Role;
+use crate::process::Role;
 use anyhow::Context;
 use kestrel_bench::stages::{DEFAULT_CAPACITY, StampLog};
 use kestrel_bench::{HopId, HopRecorder};
