@@ -35,7 +35,7 @@ use std::path::Path;
 pub use error::{ConfigError, FieldError};
 pub use estimator::{EstimatorSection, InitialAlignment, MagModeSetting};
 pub use failsafe::{FailsafeSection, GeofenceSection, PoseGateSection, SafeOutput};
-pub use io::{IoBackendKind, IoSection};
+pub use io::{IoBackendKind, IoSection, Px4SimSection, RotorCurve, TcpRole};
 pub use links::{
     PoseFrameSetting, PoseTimeSetting, TelemetrySection, VisionMavlinkSection, VisionReplaySection,
     VisionSection, VisionSource,

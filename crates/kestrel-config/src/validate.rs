@@ -517,6 +517,7 @@ impl StackConfig {
         self.validate_restart_and_faults()?;
         process("telemetry", &self.processes.telemetry)?;
         self.validate_links()?;
+        self.io.validate()?;
 
         // [failsafe], [geofence], [pose_gate] (after the rates are known good).
         self.validate_failsafe()

@@ -15,6 +15,8 @@
 //! - [`replay`]: poses from a run folder's MCAP or a CSV at their original timing.
 //! - [`policy`]: [`CommandPolicy`], what an operator command turns into
 //!   (geofence, LAND only where the touchdown can be sensed).
+//! - [`px4sim`]: [`px4sim::Px4SimBackend`], the io backend for PX4's Simulator
+//!   MAVLink API (jMAVSim, Gazebo Classic) over TCP, either role.
 //! - [`telemetry`]: [`Telemetry`], the ground-station link (HEARTBEAT,
 //!   ATTITUDE_QUATERNION, LOCAL_POSITION_NED, SYS_STATUS, STATUSTEXT out;
 //!   SET_POSITION_TARGET_LOCAL_NED and COMMAND_LONG in, answered by COMMAND_ACK).
@@ -32,6 +34,7 @@
 pub mod frames;
 pub mod ingest;
 pub mod policy;
+pub mod px4sim;
 pub mod replay;
 pub mod signing;
 pub mod stats;
