@@ -289,6 +289,13 @@ impl Px4SimCodec {
         }
     }
 
+    /// Forget the time line: the next accepted HIL_SENSOR is tick 0 again.
+    pub fn restart_time(&mut self) {
+        self.t0_us = None;
+        self.tick = 0;
+        self.pending_imu = None;
+    }
+
     fn advance(&mut self, time_usec: u64) {
         match self.t0_us {
             None => self.t0_us = Some(time_usec),
@@ -523,6 +530,10 @@ pub struct Px4SimBackend {
     sensor_timeout: Duration,
     last_heartbeat: Instant,
     lost: bool,
+    started: bool,
+    connect_timeout: Duration,
+    truth_interval_us: f32,
+    pushback: Option<MavMessage>,
     faults: [Option<BackendFault>; 16],
     fault_head: usize,
     fault_len: usize,
@@ -547,9 +558,9 @@ pub enum Px4SimError {
     /// The address does not parse.
     #[error("io.px4_sim.address = \"{0}\": not an IP address and port")]
     Address(String),
-    /// No HIL_SENSOR within the connect timeout.
+    /// No simulator connected within the connect timeout (role listen).
     #[error(
-        "io.px4_sim: no HIL_SENSOR from {addr} within io.px4_sim.connect_timeout_ms = {ms} ms (is the simulator running and waiting for a flight stack?)"
+        "io.px4_sim: no simulator connected to {addr} within io.px4_sim.connect_timeout_ms = {ms} ms (start the simulator as a TCP client of this address, or raise the timeout)"
     )]
     NoSensor {
         /// The peer.
@@ -619,7 +630,7 @@ impl Px4SimBackend {
             .and_then(|()| stream.set_write_timeout(Some(Duration::from_millis(1000))))
             .map_err(|e| sock("configure socket to", e))?;
         let step_us = step_ns / 1000;
-        let mut me = Self {
+        let me = Self {
             codec: Px4SimCodec::new(cfg, step_ns, ground_z_m),
             stream,
             reader: FrameReader::default(),
@@ -629,38 +640,120 @@ impl Px4SimBackend {
             sensor_timeout: Duration::from_millis(cfg.sensor_timeout_ms),
             last_heartbeat: Instant::now(),
             lost: false,
+            started: false,
+            connect_timeout: timeout,
+            truth_interval_us: (cfg.truth_interval_ms * 1000.0) as f32,
+            pushback: None,
             faults: [None; 16],
             fault_head: 0,
             fault_len: 0,
             actuator_messages: 0,
         };
-        let mut buf = [0u8; 280];
-        // The handshake heartbeat carries the armed bit (jMAVSim zeroes the
-        // motors on a heartbeat without it); the first actuator message is zero.
-        let hb = me.codec.encode_heartbeat(&mut buf, true).to_vec();
-        me.write(&hb);
-        let rq = me
-            .codec
-            .encode_truth_request(&mut buf, (cfg.truth_interval_ms * 1000.0) as f32)
-            .to_vec();
-        me.write(&rq);
-        if me.lost {
-            return Err(Px4SimError::Closed { addr });
-        }
-        me.last_heartbeat = Instant::now();
-        if !me.wait_step(timeout) {
-            return Err(if me.lost {
-                Px4SimError::Closed { addr }
-            } else {
-                Px4SimError::NoSensor {
-                    addr,
-                    ms: cfg.connect_timeout_ms,
-                }
-            });
-        }
-        // Faults of the handshake (none expected) are dropped.
-        me.fault_len = 0;
+        let _ = deadline;
         Ok(me)
+    }
+
+    /// The handshake, at the first [`IoBackend::sense`] (so that the
+    /// simulator's free-running start does not queue samples while the
+    /// other processes start): heartbeat with the armed bit (jMAVSim zeroes
+    /// the motors on one without it), the truth request, the first
+    /// HIL_SENSOR; in lockstep one zero actuator message stops the
+    /// simulator's free run, the samples queued meanwhile are drained and
+    /// the newest is tick 0. A failure is a fatal [`BackendFaultKind::Lost`].
+    fn start(&mut self) {
+        self.started = true;
+        let mut buf = [0u8; 280];
+        let n = self.codec.encode_heartbeat(&mut buf, true).len();
+        let hb = buf;
+        self.write(&hb[..n]);
+        let n = self
+            .codec
+            .encode_truth_request(&mut buf, self.truth_interval_us)
+            .len();
+        let rq = buf;
+        self.write(&rq[..n]);
+        self.last_heartbeat = Instant::now();
+        if !self.wait_step(self.connect_timeout) {
+            self.lose();
+            return;
+        }
+        if !self.lockstep {
+            return;
+        }
+        let n = self
+            .codec
+            .encode_actuators(&mut buf, &ActuatorCommand::default(), true)
+            .len();
+        let z = buf;
+        self.write(&z[..n]);
+        let mut newest: Option<HIL_SENSOR_DATA> = None;
+        let mut newest_truth: Option<HIL_STATE_QUATERNION_DATA> = None;
+        let quiet = Duration::from_millis(100);
+        let mut last_data = Instant::now();
+        while last_data.elapsed() < quiet && !self.lost {
+            while let Some(msg) = self.next_msg() {
+                match msg {
+                    MavMessage::HIL_SENSOR(d) => {
+                        newest = Some(d);
+                        last_data = Instant::now();
+                    }
+                    MavMessage::HIL_STATE_QUATERNION(d) => newest_truth = Some(d),
+                    _ => {}
+                }
+            }
+            self.read_some(quiet);
+        }
+        if let Some(d) = newest {
+            self.codec.restart_time();
+            self.codec.on_sensor(&d);
+        }
+        if let Some(d) = newest_truth {
+            self.codec.on_truth(&d);
+        }
+        self.fault_len = 0;
+    }
+
+    fn next_msg(&mut self) -> Option<MavMessage> {
+        self.pushback
+            .take()
+            .or_else(|| self.reader.next(supported))
+    }
+
+    /// One read of at most `wait`; `false` when the link is lost.
+    fn read_some(&mut self, wait: Duration) -> bool {
+        if self
+            .stream
+            .set_read_timeout(Some(wait.max(Duration::from_millis(1))))
+            .is_err()
+        {
+            self.lose();
+            return false;
+        }
+        let space = self.reader.space();
+        match self.stream.read(space) {
+            Ok(0) => {
+                self.lose();
+                false
+            }
+            Ok(n) => {
+                self.reader.filled(n);
+                true
+            }
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock
+                        | std::io::ErrorKind::TimedOut
+                        | std::io::ErrorKind::Interrupted
+                ) =>
+            {
+                true
+            }
+            Err(_) => {
+                self.lose();
+                false
+            }
+        }
     }
 
     /// The protocol state (read only).
@@ -692,13 +785,30 @@ impl Px4SimBackend {
     /// Read until the next accepted HIL_SENSOR (and its truth when streamed
     /// every step) or `timeout` of wall time. `false` on timeout or loss.
     fn wait_step(&mut self, timeout: Duration) -> bool {
-        let start = Instant::now();
-        let deadline = start + timeout;
+        let deadline = Instant::now() + timeout;
         let mut have_sensor = false;
         loop {
-            while let Some(msg) = self.reader.next(supported) {
+            if self.lost {
+                return false;
+            }
+            let truth_ok = !self.truth_every_step
+                || self
+                    .codec
+                    .truth_time_us()
+                    .zip(self.codec.sensor_time_us())
+                    .is_some_and(|(t, s)| t >= s);
+            if have_sensor && truth_ok {
+                return true;
+            }
+            if let Some(msg) = self.next_msg() {
                 match msg {
-                    MavMessage::HIL_SENSOR(d) if !have_sensor => match self.codec.on_sensor(&d) {
+                    MavMessage::HIL_SENSOR(d) if have_sensor => {
+                        // The next step's sample before this step's truth:
+                        // keep it for the next step, the previous truth stands.
+                        self.pushback = Some(MavMessage::HIL_SENSOR(d));
+                        return true;
+                    }
+                    MavMessage::HIL_SENSOR(d) => match self.codec.on_sensor(&d) {
                         SensorOutcome::Accepted => have_sensor = true,
                         SensorOutcome::AcceptedAfterGap(f) => {
                             have_sensor = true;
@@ -716,61 +826,20 @@ impl Px4SimBackend {
                             self.push_fault(f);
                         }
                     },
-                    MavMessage::HIL_SENSOR(_) => {
-                        // A second sensor message before our answer: the
-                        // simulator does not run in lockstep with us.
-                        self.push_fault(BackendFault {
-                            kind: BackendFaultKind::DuplicateStep,
-                            fatal: false,
-                        });
-                    }
                     MavMessage::HIL_STATE_QUATERNION(d) => self.codec.on_truth(&d),
                     _ => {}
                 }
-            }
-            if have_sensor
-                && (!self.truth_every_step
-                    || self
-                        .codec
-                        .truth_time_us()
-                        .zip(self.codec.sensor_time_us())
-                        .is_some_and(|(t, s)| t >= s))
-            {
-                return true;
+                continue;
             }
             let now = Instant::now();
             if now >= deadline {
-                if have_sensor {
-                    return true; // the truth is late: keep the previous one
-                }
-                return false;
+                return have_sensor; // a late truth keeps the previous one
             }
             if now.duration_since(self.last_heartbeat) >= HEARTBEAT_PERIOD {
                 self.heartbeat();
             }
-            let wait = (deadline - now).min(HEARTBEAT_PERIOD);
-            if self.stream.set_read_timeout(Some(wait)).is_err() {
-                self.lose();
+            if !self.read_some((deadline - now).min(HEARTBEAT_PERIOD)) {
                 return false;
-            }
-            let space = self.reader.space();
-            match self.stream.read(space) {
-                Ok(0) => {
-                    self.lose();
-                    return false;
-                }
-                Ok(n) => self.reader.filled(n),
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        std::io::ErrorKind::WouldBlock
-                            | std::io::ErrorKind::TimedOut
-                            | std::io::ErrorKind::Interrupted
-                    ) => {}
-                Err(_) => {
-                    self.lose();
-                    return false;
-                }
             }
         }
     }
@@ -797,6 +866,9 @@ impl Px4SimBackend {
 
 impl IoBackend for Px4SimBackend {
     fn sense(&mut self) -> (PlantTruth, Option<ImuSample>) {
+        if !self.started {
+            self.start();
+        }
         self.codec.sense(&self.cmd)
     }
 
@@ -807,6 +879,9 @@ impl IoBackend for Px4SimBackend {
     /// Answer the current step with HIL_ACTUATOR_CONTROLS and wait for the
     /// next one (no pacing of its own: the simulator keeps time).
     fn step(&mut self) {
+        if !self.started {
+            self.start();
+        }
         if self.lost {
             return;
         }

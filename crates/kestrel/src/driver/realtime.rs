@@ -16,7 +16,7 @@ use super::{Env, Observer, SupervisorLost, Unsupervised, finish_step};
 use anyhow::bail;
 use kestrel_bus::msg::ActuatorCommand;
 use kestrel_bus::{WaitOutcome, now_ns};
-use kestrel_nodes::IoBackend;
+use kestrel_nodes::{IoBackend, IoClock};
 use kestrel_nodes::failsafe::unwatched_interval;
 use kestrel_nodes::graph::{Batch, Mailbox, Node, Phase, Port, Trigger};
 use kestrel_nodes::tasks::IoTask;
@@ -128,6 +128,9 @@ pub fn run_owner<B: IoBackend, S: IoBackend, O: Observer>(
     ports: &mut BusPorts,
     obs: &mut O,
 ) -> anyhow::Result<bool> {
+    if io.backend().clock() == IoClock::External {
+        return run_owner_external(env, io, ports, obs);
+    }
     let decl = io.decl();
     let cfg = env.cfg;
     let step_ns = cfg.step_ns();
@@ -238,6 +241,66 @@ pub fn run_owner<B: IoBackend, S: IoBackend, O: Observer>(
     sensed.clear();
     io.step(Phase::Sense, n * step_ns, &inbox, &mut sensed);
     to_wall_clock(&mut sensed, epoch);
+    ports.publish_port(Port::Truth, &sensed)?;
+    tracing::info!(ticks = n, "flight duration reached");
+    Ok(true)
+}
+
+/// The tick owner over a backend whose world keeps time
+/// ([`IoClock::External`], e.g. a simulator that steps on its own clock):
+/// no stand, no pacer — [`IoBackend::step`] returns when the next sample is
+/// there. Stamps are `epoch + backend time`, with the epoch the wall time of
+/// the first sample.
+fn run_owner_external<B: IoBackend, O: Observer>(
+    env: &Env<'_>,
+    io: &mut IoTask<B>,
+    ports: &mut BusPorts,
+    obs: &mut O,
+) -> anyhow::Result<bool> {
+    let decl = io.decl();
+    let n = env.cfg.duration_ticks();
+    let mut sensed = Box::<Mailbox>::default();
+    let mut inbox = Box::<Mailbox>::default();
+    let mut out = Box::<Mailbox>::default();
+    let mut unsupervised = Unsupervised::default();
+    obs.started(now_ns());
+    let mut epoch = None;
+    tracing::info!(ticks = n, "external clock: the simulator paces the flight");
+    for _ in 0..n {
+        if env.stopping() {
+            return Ok(false);
+        }
+        inbox.clear();
+        sensed.clear();
+        let t = io.backend().time_ns();
+        io.step(Phase::Sense, t, &inbox, &mut sensed);
+        let t = io.backend().time_ns();
+        let e = *epoch.get_or_insert_with(|| now_ns().saturating_sub(t));
+        to_wall_clock(&mut sensed, e);
+        obs.before_publish(now_ns(), &mut sensed);
+        ports.publish(&decl, &sensed)?;
+        let now = now_ns();
+        ports.fill(&decl, None, &mut inbox)?;
+        obs.on_commands_applied(now, inbox.command.as_slice());
+        out.clear();
+        io.step(Phase::Act, t, &inbox, &mut out);
+        obs.after_step(now, &sensed, io.status());
+        while let Some(ev) = io.pop_event() {
+            obs.on_event(now, &ev, io.status());
+        }
+        if io.fatal() {
+            bail!(super::BackendFailed {
+                t_s: t as f64 * 1e-9
+            });
+        }
+        obs.counters(ports.lost(Port::Command), 0);
+        unsupervised.check(env, io, now, true)?;
+    }
+    inbox.clear();
+    sensed.clear();
+    let t = io.backend().time_ns();
+    io.step(Phase::Sense, t, &inbox, &mut sensed);
+    to_wall_clock(&mut sensed, epoch.unwrap_or(0));
     ports.publish_port(Port::Truth, &sensed)?;
     tracing::info!(ticks = n, "flight duration reached");
     Ok(true)

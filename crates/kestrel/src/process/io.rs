@@ -12,6 +12,10 @@
 //! After the last tick io publishes the final state (tick N) and idles,
 //! publishing its status, until it is told to stop.
 //!
+//! Backends: `[io] backend = "sim"` ([`IoSim`]) or `"px4_sim"`
+//! ([`Px4SimBackend`], an external simulator that keeps time,
+//! [`kestrel_nodes::IoClock::External`]).
+//!
 //! Adding an io backend: implement [`kestrel_nodes::IoBackend`] and add its
 //! arm to the `match` in [`run`] plus its `[io] backend` config value.
 
@@ -24,6 +28,8 @@ use kestrel_bus::now_ns;
 use kestrel_nodes::graph::Node;
 use kestrel_nodes::tasks::IoTask;
 use kestrel_nodes::{IoBackend, IoSim};
+use kestrel_config::IoBackendKind;
+use kestrel_mavlink::px4sim::Px4SimBackend;
 use kestrel_plant::ImuParams;
 
 /// Status period while idling after the flight, ms.
@@ -35,15 +41,24 @@ const IDLE_POLL_MS: u64 = 5;
 /// Parameter, bus or timeout errors.
 pub fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     let cfg = &ctx.cfg;
-    let backend = IoSim::new(cfg.plant_params(), cfg.initial_state(), cfg.imu_params())
-        .context("io: invalid plant parameters")?;
-    // The vehicle on the stand: the same plant, never stepped, perfect IMU.
+    // The vehicle on the stand: the same plant, never stepped, perfect IMU
+    // (realtime with the simulated plant only).
     let stand = IoSim::new(
         cfg.plant_params(),
         cfg.initial_state(),
         ImuParams::perfect(cfg.imu_rate_hz()),
     )
     .context("io: invalid plant parameters")?;
+    if let (IoBackendKind::PxSim, Some(px)) = (cfg.io.backend, &cfg.io.px4_sim) {
+        let ground_z = cfg.plant.ground_z_m.unwrap_or(0.0);
+        tracing::info!(address = %px.address, role = ?px.role, "io: opening the px4_sim link");
+        let backend = Px4SimBackend::open(px, cfg.step_ns(), ground_z, ctx.lockstep)
+            .context("io: the simulator link (io.px4_sim) could not be opened")?;
+        let task = IoTask::new(backend, cfg);
+        return fly(ctx, task, stand);
+    }
+    let backend = IoSim::new(cfg.plant_params(), cfg.initial_state(), cfg.imu_params())
+        .context("io: invalid plant parameters")?;
     fly(ctx, IoTask::new(backend, cfg), stand)
 }
 
