@@ -189,3 +189,33 @@ fn check_paper_reference() -> Result<(), String> {
         Err(format!("{} not found", p.display()))
     }
 }
+
+/// PX4's jMAVSim, as laid in `shared/sim/jmavsim/` (`run.sh`, its jar), and
+/// a Java runtime to run it. The directory: env `KESTREL_JMAVSIM_DIR` when
+/// set, else `../shared/sim/jmavsim` beside the repository.
+pub const JMAVSIM: Prerequisite = Prerequisite {
+    name: "jmavsim",
+    fix: "apt-get install -y openjdk-17-jre-headless, and check out shared/ beside the repository (../shared/sim/jmavsim/run.sh) or set KESTREL_JMAVSIM_DIR",
+    check: check_jmavsim,
+};
+
+/// Where jMAVSim's `run.sh` lives (see [`JMAVSIM`]).
+pub fn jmavsim_dir() -> std::path::PathBuf {
+    match std::env::var_os("KESTREL_JMAVSIM_DIR") {
+        Some(d) if !d.is_empty() => d.into(),
+        _ => repo_root().join("../shared/sim/jmavsim"),
+    }
+}
+
+fn check_jmavsim() -> Result<(), String> {
+    let d = jmavsim_dir();
+    for f in ["run.sh", "jmavsim_run.jar"] {
+        if !d.join(f).is_file() {
+            return Err(format!("{} not found", d.join(f).display()));
+        }
+    }
+    if !tool_exists("java") {
+        return Err("`java` not found in PATH".into());
+    }
+    Ok(())
+}

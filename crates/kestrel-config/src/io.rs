@@ -150,13 +150,21 @@ impl Px4SimSection {
             return Err(FieldError::num(f("system_id"), 0.0, "must be in 1..=255"));
         }
         if self.component_id == 0 {
-            return Err(FieldError::num(f("component_id"), 0.0, "must be in 1..=255"));
+            return Err(FieldError::num(
+                f("component_id"),
+                0.0,
+                "must be in 1..=255",
+            ));
         }
         let pos = |k: &str, v: f64, hi: f64| {
             if v.is_finite() && v > 0.0 && v <= hi {
                 Ok(())
             } else {
-                Err(FieldError::num(f(k), v, format!("must be finite, > 0 and <= {hi}")))
+                Err(FieldError::num(
+                    f(k),
+                    v,
+                    format!("must be finite, > 0 and <= {hi}"),
+                ))
             }
         };
         pos("rotor_max_thrust_n", self.rotor_max_thrust_n, 1000.0)?;
@@ -171,8 +179,7 @@ impl Px4SimSection {
             }
             seen[usize::from(m)] = true;
         }
-        if !(self.truth_interval_ms.is_finite()
-            && (1.0..=1000.0).contains(&self.truth_interval_ms))
+        if !(self.truth_interval_ms.is_finite() && (1.0..=1000.0).contains(&self.truth_interval_ms))
         {
             return Err(FieldError::num(
                 f("truth_interval_ms"),

@@ -321,7 +321,8 @@ impl Px4SimCodec {
         let (lat0, lon0) = *self.origin_latlon.get_or_insert((d.lat, d.lon));
         let lat0_rad = (f64::from(lat0) * 1e-7).to_radians();
         let north = (f64::from(d.lat) - f64::from(lat0)) * 1e-7_f64.to_radians() * EARTH_RADIUS_M;
-        let east = (f64::from(d.lon) - f64::from(lon0)) * 1e-7_f64.to_radians()
+        let east = (f64::from(d.lon) - f64::from(lon0))
+            * 1e-7_f64.to_radians()
             * EARTH_RADIUS_M
             * lat0_rad.cos();
         let down = f64::from(d.alt) * 1e-3;
@@ -333,8 +334,7 @@ impl Px4SimCodec {
         ];
         self.truth.quaternion_wxyz = q;
         self.truth.angular_rate_rps = w;
-        self.truth.ground_contact =
-            u32::from(down >= self.ground_z_m - GROUND_CONTACT_TOLERANCE_M);
+        self.truth.ground_contact = u32::from(down >= self.ground_z_m - GROUND_CONTACT_TOLERANCE_M);
         self.truth_us = Some(d.time_usec);
     }
 
@@ -404,8 +404,8 @@ impl Px4SimCodec {
 
     /// HEARTBEAT (quadrotor, armed bit as given), MAVLink 2 bytes into `out`.
     pub fn encode_heartbeat<'a>(&mut self, out: &'a mut [u8; 280], armed: bool) -> &'a [u8] {
-        let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-            | MavModeFlag::MAV_MODE_FLAG_HIL_ENABLED;
+        let mut base =
+            MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MavModeFlag::MAV_MODE_FLAG_HIL_ENABLED;
         if armed {
             base |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
         }
@@ -530,6 +530,9 @@ pub struct Px4SimBackend {
     sensor_timeout: Duration,
     last_heartbeat: Instant,
     lost: bool,
+    /// The connection itself is gone (EOF or a write error).
+    link_dead: bool,
+    disarm_sent: bool,
     started: bool,
     connect_timeout: Duration,
     truth_interval_us: f32,
@@ -640,6 +643,8 @@ impl Px4SimBackend {
             sensor_timeout: Duration::from_millis(cfg.sensor_timeout_ms),
             last_heartbeat: Instant::now(),
             lost: false,
+            link_dead: false,
+            disarm_sent: false,
             started: false,
             connect_timeout: timeout,
             truth_interval_us: (cfg.truth_interval_ms * 1000.0) as f32,
@@ -714,9 +719,7 @@ impl Px4SimBackend {
     }
 
     fn next_msg(&mut self) -> Option<MavMessage> {
-        self.pushback
-            .take()
-            .or_else(|| self.reader.next(supported))
+        self.pushback.take().or_else(|| self.reader.next(supported))
     }
 
     /// One read of at most `wait`; `false` when the link is lost.
@@ -775,6 +778,7 @@ impl Px4SimBackend {
         }
         if self.stream.write_all(bytes).is_err() {
             self.lost = true;
+            self.link_dead = true;
             self.push_fault(BackendFault {
                 kind: BackendFaultKind::Lost,
                 fatal: true,
@@ -845,6 +849,7 @@ impl Px4SimBackend {
     }
 
     fn lose(&mut self) {
+        self.link_dead = true;
         if !self.lost {
             self.lost = true;
             self.push_fault(BackendFault {
@@ -883,6 +888,18 @@ impl IoBackend for Px4SimBackend {
             self.start();
         }
         if self.lost {
+            // After a fatal fault: one disarmed (all-zero) actuator message
+            // if the link still carries it, and never block again.
+            if !self.link_dead && !self.disarm_sent {
+                self.disarm_sent = true;
+                let mut buf = [0u8; 280];
+                let n = self
+                    .codec
+                    .encode_actuators(&mut buf, &ActuatorCommand::default(), self.lockstep)
+                    .len();
+                let bytes = buf;
+                let _ = self.stream.write_all(&bytes[..n]);
+            }
             return;
         }
         let mut buf = [0u8; 280];
@@ -1009,7 +1026,10 @@ mod tests {
         nan.ygyro = f32::NAN;
         assert!(matches!(
             c.on_sensor(&nan),
-            SensorOutcome::Dropped(BackendFault { kind: BackendFaultKind::SensorRejected, fatal: false })
+            SensorOutcome::Dropped(BackendFault {
+                kind: BackendFaultKind::SensorRejected,
+                fatal: false
+            })
         ));
         assert!(c.sense(&ActuatorCommand::default()).1.is_none());
         let mut absurd = sensor(1_008_000);
@@ -1018,11 +1038,17 @@ mod tests {
         // Duplicate and backwards.
         assert!(matches!(
             c.on_sensor(&sensor(1_008_000)),
-            SensorOutcome::Dropped(BackendFault { kind: BackendFaultKind::DuplicateStep, .. })
+            SensorOutcome::Dropped(BackendFault {
+                kind: BackendFaultKind::DuplicateStep,
+                ..
+            })
         ));
         assert!(matches!(
             c.on_sensor(&sensor(1_000_000)),
-            SensorOutcome::Dropped(BackendFault { kind: BackendFaultKind::TimeBackwards, .. })
+            SensorOutcome::Dropped(BackendFault {
+                kind: BackendFaultKind::TimeBackwards,
+                ..
+            })
         ));
         assert_eq!(c.tick(), 2);
         // A 1 s jump: a gap longer than the 500 ms default timeout, fatal.
@@ -1074,7 +1100,11 @@ mod tests {
         d.vy = 150;
         c.on_truth(&d);
         let (t, _) = c.sense(&ActuatorCommand::default());
-        assert!((t.position_m[0] - 1.1132).abs() < 1e-3, "{:?}", t.position_m);
+        assert!(
+            (t.position_m[0] - 1.1132).abs() < 1e-3,
+            "{:?}",
+            t.position_m
+        );
         assert!((t.position_m[2] + 1.5).abs() < 1e-9);
         assert!((t.velocity_mps[1] - 1.5).abs() < 1e-9);
         assert_eq!(t.ground_contact, 0);
@@ -1097,11 +1127,16 @@ mod tests {
         sp[..stream.len()].copy_from_slice(&stream);
         r.filled(stream.len());
         let all = |_| true;
-        assert!(matches!(r.next(all), Some(MavMessage::HEARTBEAT(h)) if h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)));
+        assert!(
+            matches!(r.next(all), Some(MavMessage::HEARTBEAT(h)) if h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED))
+        );
         match r.next(all) {
             Some(MavMessage::HIL_ACTUATOR_CONTROLS(a)) => {
                 assert!((a.controls[0] - 0.49).abs() < 1e-6);
-                assert!(a.flags.contains(HilActuatorControlsFlags::HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP));
+                assert!(
+                    a.flags
+                        .contains(HilActuatorControlsFlags::HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
+                );
             }
             o => panic!("{o:?}"),
         }

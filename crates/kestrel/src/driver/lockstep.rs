@@ -332,6 +332,23 @@ pub fn run_owner<N: Node + ?Sized, O: Observer>(
         }
         obs.before_publish(now_ns(), &mut sensed);
         ports.publish(&decl, &sensed)?;
+        // A backend whose world is gone (IoClock::External: its clock stops)
+        // ends the flight here: the later stages would wait for a tick that
+        // never comes.
+        if node.fatal() {
+            // io applies the disarmed output (its backend sends it if the
+            // link still carries anything), then the flight ends.
+            inbox.clear();
+            out.clear();
+            node.step(act.phase, t, &inbox, &mut out);
+            let now = now_ns();
+            while let Some(ev) = node.pop_event() {
+                obs.on_event(now, &ev, node.status());
+            }
+            bail!(super::BackendFailed {
+                t_s: t as f64 * 1e-9
+            });
+        }
         // Wait for the ack of tick k by the stage before acting.
         'ack: loop {
             while let Some(a) = ack_in.receive()? {

@@ -16,10 +16,10 @@ use super::{Env, Observer, SupervisorLost, Unsupervised, finish_step};
 use anyhow::bail;
 use kestrel_bus::msg::ActuatorCommand;
 use kestrel_bus::{WaitOutcome, now_ns};
-use kestrel_nodes::{IoBackend, IoClock};
 use kestrel_nodes::failsafe::unwatched_interval;
 use kestrel_nodes::graph::{Batch, Mailbox, Node, Phase, Port, Trigger};
 use kestrel_nodes::tasks::IoTask;
+use kestrel_nodes::{IoBackend, IoClock};
 
 /// io stops waiting for commands this long before its next plant deadline, ns.
 pub const RECEIPT_GUARD_NS: u64 = 20_000;

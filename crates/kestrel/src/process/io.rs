@@ -25,11 +25,11 @@ use crate::driver::{lockstep, realtime};
 use anyhow::Context;
 use kestrel_bus::msg::mode;
 use kestrel_bus::now_ns;
+use kestrel_config::IoBackendKind;
+use kestrel_mavlink::px4sim::Px4SimBackend;
 use kestrel_nodes::graph::Node;
 use kestrel_nodes::tasks::IoTask;
 use kestrel_nodes::{IoBackend, IoSim};
-use kestrel_config::IoBackendKind;
-use kestrel_mavlink::px4sim::Px4SimBackend;
 use kestrel_plant::ImuParams;
 
 /// Status period while idling after the flight, ms.

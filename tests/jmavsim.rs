@@ -1,0 +1,257 @@
+//! Kestrel against PX4's real jMAVSim (headless, lockstep) over the Simulator
+//! MAVLink API (`[io] backend = "px4_sim"`, config/jmavsim.toml): a simulator
+//! the project did not write, with its own rigid body, rotor model, sensor
+//! noise and wind. Needs Java and `shared/sim/jmavsim` (prerequisite
+//! `jmavsim`: fails under CI when missing, a visible failure otherwise).
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+#[path = "fly_support/mod.rs"]
+mod fly_support;
+use fly_support::*;
+use kestrel_bus::msg::{ActuatorCommand, PlantTruth};
+use kestrel_recorder::LogEvent;
+use kestrel_system_tests::prereq::{JMAVSIM, jmavsim_dir};
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+#[test]
+fn prerequisite_jmavsim() {
+    JMAVSIM.assert_present();
+}
+
+/// A jMAVSim process started with `run.sh --bg`, stopped (SIGTERM, then
+/// SIGKILL) on drop.
+struct Jmavsim {
+    pid: u32,
+    port: u16,
+}
+
+impl Jmavsim {
+    fn start(log: &Path) -> Self {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let o = Command::new(jmavsim_dir().join("run.sh"))
+            .args(["--lockstep", "--speed", "20", "--bg", "--log"])
+            .arg(log)
+            .arg("--pidfile")
+            .arg(log.with_extension("pid"))
+            .arg(port.to_string())
+            .stdin(Stdio::null())
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "jMAVSim did not start: {}\n{}",
+            String::from_utf8_lossy(&o.stderr),
+            std::fs::read_to_string(log).unwrap_or_default()
+        );
+        let pid = String::from_utf8_lossy(&o.stdout).trim().parse().unwrap();
+        Self { pid, port }
+    }
+
+    fn signal(&self, sig: &str) {
+        let _ = Command::new("kill")
+            .args([sig, &self.pid.to_string()])
+            .status();
+    }
+}
+
+impl Drop for Jmavsim {
+    fn drop(&mut self) {
+        self.signal("-TERM");
+        for _ in 0..30 {
+            if !pid_alive(self.pid) {
+                return;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
+        self.signal("-KILL");
+    }
+}
+
+/// config/jmavsim.toml pointed at `port`, with `duration_s`.
+fn config(dir: &Path, port: u16, duration_s: f64) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(repo().join("config/jmavsim.toml")).unwrap();
+    let text = text
+        .replace(
+            "address = \"127.0.0.1:4560\"",
+            &format!("address = \"127.0.0.1:{port}\""),
+        )
+        .replace(
+            "duration_s = 60.0",
+            &format!("duration_s = {duration_s:.1}"),
+        );
+    assert!(text.contains(&format!("127.0.0.1:{port}")));
+    let p = dir.join("jmavsim.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn angle_deg(a: [f64; 4], b: [f64; 4]) -> f64 {
+    let d: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
+    2.0 * d.abs().min(1.0).acos().to_degrees()
+}
+
+/// Take off from jMAVSim's ground at (0, 0, 0) and hover at χd = (0, 0, −1.5)
+/// m for 60 s of simulated time (lockstep).
+///
+/// Asserts: the flight completes; the height converges (|z − zd| < 0.1 m at
+/// the end, from the simulator's own truth); the horizontal error stays
+/// bounded (< 0.5 m over the last 20 s; measured 0.13–0.32 m in 4 runs: the
+/// paper's kx = 0.1 1/s² turns a tilt-estimate error of 0.1° into a
+/// steady offset of g·tan(0.1°)/kx ≈ 0.17 m, and jMAVSim's wind is not
+/// seeded — the 0.1 m is NOT met horizontally with the paper's gains); the estimator's
+/// attitude (the R̂ the law used, ActuatorCommand) against jMAVSim's truth
+/// (HIL_STATE_QUATERNION of the IMU's step) has rms < 2° while airborne;
+/// no failsafe event; the log is complete (one truth per step, nothing lost).
+#[test]
+fn takeoff_and_hover_against_jmavsim_lockstep() {
+    if !JMAVSIM.available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let sim = Jmavsim::start(&tmp.path().join("jmavsim.log"));
+    let duration = 60.0;
+    let cfg = config(tmp.path(), sim.port, duration);
+    let out = tmp.path().join("run");
+    let started = std::time::Instant::now();
+    let o = fly(&cfg, &out, &instance("jmavsim"), &[]);
+    let wall = started.elapsed().as_secs_f64();
+    assert_ok(&o, "kestrel fly against jMAVSim");
+    drop(sim);
+    let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        stdout.contains("0 failsafe events"),
+        "failsafe events:\n{stdout}"
+    );
+    assert!(stdout.contains("0 lost by the recorder"), "{stdout}");
+
+    let msgs = kestrel_recorder::read_mcap(out.join("flight.mcap")).unwrap();
+    let truth: Vec<PlantTruth> = msgs
+        .iter()
+        .filter(|(t, _, _)| t == "/plant_truth")
+        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
+        .collect();
+    let cmds: Vec<ActuatorCommand> = msgs
+        .iter()
+        .filter(|(t, _, _)| t == "/actuator_command")
+        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
+        .collect();
+    let events: Vec<LogEvent> = msgs
+        .iter()
+        .filter(|(t, _, _)| t == "/event")
+        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
+        .collect();
+    let failsafes: Vec<&LogEvent> = events.iter().filter(|e| e.kind == "failsafe").collect();
+    assert!(failsafes.is_empty(), "failsafe events: {failsafes:#?}");
+    // One truth per 4 ms step (plus the final state), stamps on the step grid.
+    let steps = (duration * 250.0) as usize;
+    assert_eq!(truth.len(), steps + 1, "truth samples");
+    for (k, t) in truth.iter().enumerate() {
+        assert_eq!(t.header.stamp_ns, k as u64 * 4_000_000, "truth {k}");
+    }
+    // Take-off: starts on the ground, leaves it.
+    assert_eq!(truth[0].ground_contact, 1, "{:?}", truth[0]);
+    assert!(truth[0].position_m[2].abs() < 0.02);
+    let fin = truth.last().unwrap();
+    let ez = (fin.position_m[2] + 1.5).abs();
+    assert!(ez < 0.1, "final height error {ez} m: {:?}", fin.position_m);
+    let late = &truth[truth.len() - 20 * 250..];
+    let eh_max = late
+        .iter()
+        .map(|t| t.position_m[0].hypot(t.position_m[1]))
+        .fold(0.0, f64::max);
+    assert!(
+        eh_max < 0.5,
+        "horizontal error over the last 20 s: max {eh_max} m"
+    );
+    // Estimator vs truth: the command answering the IMU sample of step k
+    // used R̂(k); jMAVSim's truth of step k is the truth stamped k.
+    let mut sq = 0.0;
+    let mut n = 0usize;
+    let mut max_err: f64 = 0.0;
+    for c in &cmds {
+        let k = (c.header.source_stamp_ns / 4_000_000) as usize;
+        if c.attitude_wxyz == [0.0; 4] || k >= truth.len() || truth[k].ground_contact != 0 {
+            continue;
+        }
+        let e = angle_deg(c.attitude_wxyz, truth[k].quaternion_wxyz);
+        sq += e * e;
+        n += 1;
+        max_err = max_err.max(e);
+    }
+    assert!(n > steps / 2, "only {n} airborne commands with an estimate");
+    let rms = (sq / n as f64).sqrt();
+    assert!(
+        rms < 2.0,
+        "estimator attitude error rms {rms}° (max {max_err}°)"
+    );
+    let fe = fin.position_m;
+    eprintln!(
+        "jMAVSim hover: final position ({:.3}, {:.3}, {:.3}) m, height error {ez:.3} m, horizontal max over the last 20 s {eh_max:.3} m; estimator attitude error rms {rms:.3}° max {max_err:.3}° over {n} commands; {duration} s simulated in {wall:.1} s wall ({:.1}x real time)",
+        fe[0],
+        fe[1],
+        fe[2],
+        duration / wall
+    );
+}
+
+/// The connection drops mid-flight (jMAVSim killed): io reports a fatal
+/// backend fault, the motors go to the disarmed output, the failsafe event is
+/// logged, the launcher exits non-zero naming the cause, and the flight log
+/// is intact up to the drop.
+#[test]
+fn jmavsim_dropping_the_connection_is_a_logged_failsafe_and_a_clear_exit() {
+    if !JMAVSIM.available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let sim = Jmavsim::start(&tmp.path().join("jmavsim.log"));
+    let cfg = config(tmp.path(), sim.port, 120.0);
+    let out = tmp.path().join("run");
+    let child = fly_cmd(&cfg, &out, &instance("jmavsim_drop"), &[])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until the flight is under way (the log is being written), then
+    // kill the simulator.
+    wait_for(60.0, "the lockstep flight to start", || {
+        std::fs::read_to_string(out.join("stack.log"))
+            .is_ok_and(|l| l.contains("lockstep flight starts"))
+    });
+    wait_for(30.0, "the flight log to grow", || {
+        out.join("flight.mcap")
+            .metadata()
+            .is_ok_and(|m| m.len() > 100_000)
+    });
+    sim.signal("-KILL");
+    let o = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+    let stderr = String::from_utf8_lossy(&o.stderr).to_string();
+    let ctx = format!("\n--- stdout\n{stdout}\n--- stderr\n{stderr}");
+    assert!(!o.status.success(), "the launcher must fail{ctx}");
+    assert!(
+        stderr.contains("link or device lost") || stdout.contains("link or device lost"),
+        "the exit names the lost link{ctx}"
+    );
+    assert!(!stderr.contains("panicked"), "{ctx}");
+    let msgs = kestrel_recorder::read_mcap(out.join("flight.mcap"))
+        .unwrap_or_else(|e| panic!("flight log unreadable: {e}{ctx}"));
+    let events: Vec<LogEvent> = msgs
+        .iter()
+        .filter(|(t, _, _)| t == "/event")
+        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
+        .collect();
+    assert!(
+        events
+            .iter()
+            .any(|e| e.kind == "failsafe" && e.text.contains("link or device lost")),
+        "no failsafe event for the lost link: {events:#?}{ctx}"
+    );
+    let truth = msgs.iter().filter(|(t, _, _)| t == "/plant_truth").count();
+    assert!(truth > 100, "log holds {truth} truths{ctx}");
+}
