@@ -145,8 +145,14 @@ fn takeoff_and_hover_against_jmavsim_lockstep() {
         .filter(|(t, _, _)| t == "/event")
         .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
         .collect();
-    let failsafes: Vec<&LogEvent> = events.iter().filter(|e| e.kind == "failsafe").collect();
-    assert!(failsafes.is_empty(), "failsafe events: {failsafes:#?}");
+    let failsafes: Vec<&LogEvent> = events
+        .iter()
+        .filter(|e| e.kind == "failsafe" || e.text.contains("io backend"))
+        .collect();
+    assert!(
+        failsafes.is_empty(),
+        "failsafe or backend events: {failsafes:#?}"
+    );
     // One truth per 4 ms step (plus the final state), stamps on the step grid.
     let steps = (duration * 250.0) as usize;
     assert_eq!(truth.len(), steps + 1, "truth samples");
@@ -254,4 +260,142 @@ fn jmavsim_dropping_the_connection_is_a_logged_failsafe_and_a_clear_exit() {
     );
     let truth = msgs.iter().filter(|(t, _, _)| t == "/plant_truth").count();
     assert!(truth > 100, "log holds {truth} truths{ctx}");
+}
+
+fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// The mission against real jMAVSim (lockstep): take off from the
+/// ground at (0, 0, 0) to χd = (0, 0, −1.5) m (the config's setpoint), then a
+/// pymavlink ground station (tests/mavlink/mission.py, through Kestrel's
+/// telemetry link: the existing position-request path) sends (2, −1, −2) m
+/// once A is held, then MAV_CMD_NAV_LAND once B is held; Kestrel lands and
+/// disarms.
+///
+/// Asserts: the GCS saw every step and the disarm; from jMAVSim's truth the
+/// vehicle passed within 0.1 m of A and of B, ended on the ground (|z| <
+/// 0.05 m), below B (horizontal error < 0.3 m — see the hover test for why
+/// not 0.1 m), disarmed; estimator attitude error vs truth rms < 2° while
+/// airborne; no failsafe or backend event; one truth per step in the log.
+#[test]
+fn mission_takeoff_two_waypoints_land_disarm_against_jmavsim() {
+    if !JMAVSIM.available() || !kestrel_system_tests::prereq::PYMAVLINK.available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let sim = Jmavsim::start(&tmp.path().join("jmavsim.log"));
+    let duration = 150.0;
+    let cfg = config(tmp.path(), sim.port, duration);
+    let gcs_port = free_udp_port();
+    let tel_port = free_udp_port();
+    let mut text = std::fs::read_to_string(&cfg).unwrap();
+    text.push_str(&format!(
+        "\n[telemetry]\nenabled = true\ntarget = \"127.0.0.1:{gcs_port}\"\nbind = \"127.0.0.1:{tel_port}\"\nattitude_hz = 10.0\nposition_hz = 25.0\n"
+    ));
+    std::fs::write(&cfg, text).unwrap();
+    let gcs = Command::new("python3")
+        .arg(repo().join("tests/mavlink/mission.py"))
+        .args(["--port", &gcs_port.to_string(), "--timeout", "150"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let out = tmp.path().join("run");
+    let started = std::time::Instant::now();
+    let o = fly(&cfg, &out, &instance("jmavsim_mission"), &[]);
+    let wall = started.elapsed().as_secs_f64();
+    let g = gcs.wait_with_output().unwrap();
+    drop(sim);
+    let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+    let gcs_out = String::from_utf8_lossy(&g.stdout).to_string();
+    let ctx = format!(
+        "\n--- fly stdout\n{stdout}\n--- gcs\n{gcs_out}{}",
+        String::from_utf8_lossy(&g.stderr)
+    );
+    assert_ok(&o, "kestrel fly (jMAVSim mission)");
+    assert!(g.status.success(), "the GCS mission did not complete{ctx}");
+    let report: serde_json::Value = serde_json::from_str(gcs_out.trim()).unwrap();
+    let steps: Vec<&str> = report["steps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["what"].as_str().unwrap())
+        .collect();
+    assert_eq!(steps, ["reached A", "reached B, LAND", "disarmed"], "{ctx}");
+
+    let msgs = kestrel_recorder::read_mcap(out.join("flight.mcap")).unwrap();
+    let truth: Vec<PlantTruth> = msgs
+        .iter()
+        .filter(|(t, _, _)| t == "/plant_truth")
+        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
+        .collect();
+    let cmds: Vec<ActuatorCommand> = msgs
+        .iter()
+        .filter(|(t, _, _)| t == "/actuator_command")
+        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
+        .collect();
+    let events: Vec<LogEvent> = msgs
+        .iter()
+        .filter(|(t, _, _)| t == "/event")
+        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
+        .collect();
+    let bad: Vec<&LogEvent> = events
+        .iter()
+        .filter(|e| e.kind == "failsafe" || e.text.contains("io backend"))
+        .collect();
+    assert!(bad.is_empty(), "failsafe or backend events: {bad:#?}{ctx}");
+    assert!(
+        events
+            .iter()
+            .any(|e| e.text.contains("touchdown, disarmed")),
+        "no touchdown event: {events:#?}"
+    );
+    let steps_n = (duration * 250.0) as usize;
+    assert_eq!(truth.len(), steps_n + 1, "truth samples");
+    assert_eq!(truth[0].ground_contact, 1);
+    let dist = |p: [f64; 3], q: [f64; 3]| {
+        ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+    };
+    let a = [0.0, 0.0, -1.5];
+    let b = [2.0, -1.0, -2.0];
+    let da = truth
+        .iter()
+        .map(|t| dist(t.position_m, a))
+        .fold(f64::INFINITY, f64::min);
+    let db = truth
+        .iter()
+        .map(|t| dist(t.position_m, b))
+        .fold(f64::INFINITY, f64::min);
+    assert!(da < 0.1, "closest approach to A {da} m");
+    assert!(db < 0.1, "closest approach to B {db} m");
+    let fin = truth.last().unwrap();
+    let p = fin.position_m;
+    assert_eq!(fin.ground_contact, 1, "not on the ground at the end: {p:?}");
+    assert!(p[2].abs() < 0.05, "final z {} m", p[2]);
+    let eh = (p[0] - b[0]).hypot(p[1] - b[1]);
+    assert!(eh < 0.3, "landed {eh} m from below B: {p:?}");
+    assert_eq!(cmds.last().map(|c| c.armed), Some(0), "not disarmed");
+    let mut sq = 0.0;
+    let mut n = 0usize;
+    for c in &cmds {
+        let k = (c.header.source_stamp_ns / 4_000_000) as usize;
+        if c.attitude_wxyz == [0.0; 4] || k >= truth.len() || truth[k].ground_contact != 0 {
+            continue;
+        }
+        let e = angle_deg(c.attitude_wxyz, truth[k].quaternion_wxyz);
+        sq += e * e;
+        n += 1;
+    }
+    assert!(n > 1000, "{n} airborne commands");
+    let rms = (sq / n as f64).sqrt();
+    assert!(rms < 2.0, "estimator attitude error rms {rms}°");
+    eprintln!(
+        "jMAVSim mission: closest to A {da:.3} m, to B {db:.3} m; landed at ({:.3}, {:.3}, {:.3}) m, {eh:.3} m from below B; estimator rms {rms:.3}°; GCS {gcs_out}; {duration} s simulated in {wall:.1} s wall",
+        p[0], p[1], p[2]
+    );
 }

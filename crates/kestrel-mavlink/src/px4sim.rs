@@ -138,6 +138,9 @@ pub struct Px4SimCodec {
     truth: PlantTruth,
     truth_us: Option<u64>,
     origin_latlon: Option<(i32, i32)>,
+    /// The first step after [`Px4SimCodec::restart_time`]: a free-running
+    /// simulator may still complete a step of its own there (no gap fault).
+    transition: bool,
 }
 
 impl Px4SimCodec {
@@ -168,6 +171,7 @@ impl Px4SimCodec {
             truth: PlantTruth::default(),
             truth_us: None,
             origin_latlon: None,
+            transition: false,
         }
     }
 
@@ -212,6 +216,7 @@ impl Px4SimCodec {
             Some(_) if d.time_usec < self.last_us => {
                 return SensorOutcome::Dropped(Self::fault(BackendFaultKind::TimeBackwards, false));
             }
+            Some(_) if std::mem::take(&mut self.transition) => {}
             Some(_) => {
                 let dt = d.time_usec - self.last_us;
                 if dt > self.step_us + self.step_us / 2 {
@@ -294,6 +299,7 @@ impl Px4SimCodec {
         self.t0_us = None;
         self.tick = 0;
         self.pending_imu = None;
+        self.transition = true;
     }
 
     fn advance(&mut self, time_usec: u64) {
@@ -1002,6 +1008,23 @@ mod tests {
         let (t, s) = c.sense(&ActuatorCommand::default());
         assert_eq!(s.unwrap().header.stamp_ns, 4_000_000);
         assert_eq!(t.header.stamp_ns, 4_000_000);
+    }
+
+    #[test]
+    fn the_step_after_a_restart_may_be_long_then_gaps_count_again() {
+        let mut c = Px4SimCodec::new(&cfg(), 4_000_000, 0.0);
+        c.on_sensor(&sensor(100_000));
+        c.restart_time();
+        assert_eq!(c.on_sensor(&sensor(104_000)), SensorOutcome::Accepted);
+        assert_eq!(c.tick(), 0);
+        assert_eq!(c.on_sensor(&sensor(112_000)), SensorOutcome::Accepted);
+        assert!(matches!(
+            c.on_sensor(&sensor(120_000)),
+            SensorOutcome::AcceptedAfterGap(BackendFault {
+                kind: BackendFaultKind::SensorGap { gap_ms: 8 },
+                fatal: false
+            })
+        ));
     }
 
     #[test]
