@@ -399,3 +399,60 @@ fn mission_takeoff_two_waypoints_land_disarm_against_jmavsim() {
         p[0], p[1], p[2]
     );
 }
+
+/// `timing = "realtime"` against free-running jMAVSim (no lockstep: the
+/// simulator paces at 250 Hz of wall time, ticks follow its `time_usec`):
+/// the flight completes and the height converges (< 0.2 m at the end of
+/// 20 s). Wall-clock bound: a loaded machine may see IMU-stale events,
+/// which are not asserted away.
+#[test]
+fn realtime_flight_against_free_running_jmavsim() {
+    if !JMAVSIM.available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let log = tmp.path().join("jmavsim.log");
+    let o = Command::new(jmavsim_dir().join("run.sh"))
+        .args(["--bg", "--log"])
+        .arg(&log)
+        .arg("--pidfile")
+        .arg(log.with_extension("pid"))
+        .arg(port.to_string())
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "jMAVSim did not start");
+    let sim = Jmavsim {
+        pid: String::from_utf8_lossy(&o.stdout).trim().parse().unwrap(),
+        port,
+    };
+    let cfg = config(tmp.path(), sim.port, 20.0);
+    let text = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("timing = \"lockstep\"", "timing = \"realtime\"");
+    assert!(text.contains("timing = \"realtime\""));
+    std::fs::write(&cfg, text).unwrap();
+    let out = tmp.path().join("run");
+    let o = fly(&cfg, &out, &instance("jmavsim_rt"), &[]);
+    drop(sim);
+    assert_ok(&o, "kestrel fly (realtime) against jMAVSim");
+    let msgs = kestrel_recorder::read_mcap(out.join("flight.mcap")).unwrap();
+    let truth: Vec<PlantTruth> = msgs
+        .iter()
+        .filter(|(t, _, _)| t == "/plant_truth")
+        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
+        .collect();
+    assert!(
+        truth.len() > 4000,
+        "{} truths in 20 s at 250 Hz",
+        truth.len()
+    );
+    let fin = truth.last().unwrap().position_m;
+    assert!((fin[2] + 1.5).abs() < 0.2, "final {fin:?}");
+    eprintln!("jMAVSim realtime: {} truths, final {fin:?}", truth.len());
+}

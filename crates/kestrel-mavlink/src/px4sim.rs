@@ -47,6 +47,10 @@ pub const ID_HIL_SENSOR: u32 = 107;
 /// HIL_STATE_QUATERNION message id.
 pub const ID_HIL_STATE_QUATERNION: u32 = 115;
 const ID_HEARTBEAT: u32 = 0;
+/// In realtime, a jump of `time_usec` longer than this is reported as a
+/// [`BackendFaultKind::SensorGap`] (shorter ones are a free-running
+/// simulator's ordinary missed steps; the tick still follows the world), ms.
+pub const REALTIME_GAP_REPORT_MS: u64 = 20;
 /// Heartbeat period, wall time (jMAVSim resets the link after 3 s without one).
 pub const HEARTBEAT_PERIOD: Duration = Duration::from_millis(1000);
 /// Earth radius of the flat-earth conversion of HIL_STATE_QUATERNION's
@@ -141,6 +145,10 @@ pub struct Px4SimCodec {
     /// The first step after [`Px4SimCodec::restart_time`]: a free-running
     /// simulator may still complete a step of its own there (no gap fault).
     transition: bool,
+    /// Realtime (the simulator free-runs): the tick is the world's,
+    /// `round((time_usec − first) / step)`, and may skip; only gaps longer
+    /// than [`REALTIME_GAP_REPORT_MS`] are reported.
+    follow_world_time: bool,
 }
 
 impl Px4SimCodec {
@@ -172,7 +180,14 @@ impl Px4SimCodec {
             truth_us: None,
             origin_latlon: None,
             transition: false,
+            follow_world_time: false,
         }
+    }
+
+    /// Realtime mode ([`Px4SimCodec::follow_world_time`]): ticks follow
+    /// `time_usec` and may skip (a free-running simulator's missed steps).
+    pub fn set_follow_world_time(&mut self, on: bool) {
+        self.follow_world_time = on;
     }
 
     /// Current tick (0 at the first HIL_SENSOR).
@@ -219,7 +234,12 @@ impl Px4SimCodec {
             Some(_) if std::mem::take(&mut self.transition) => {}
             Some(_) => {
                 let dt = d.time_usec - self.last_us;
-                if dt > self.step_us + self.step_us / 2 {
+                let report_us = if self.follow_world_time {
+                    REALTIME_GAP_REPORT_MS * 1000
+                } else {
+                    self.step_us + self.step_us / 2
+                };
+                if dt > report_us {
                     let gap_ms = u32::try_from(dt / 1000).unwrap_or(u32::MAX);
                     gap = Some(Self::fault(
                         BackendFaultKind::SensorGap { gap_ms },
@@ -305,6 +325,10 @@ impl Px4SimCodec {
     fn advance(&mut self, time_usec: u64) {
         match self.t0_us {
             None => self.t0_us = Some(time_usec),
+            Some(t0) if self.follow_world_time => {
+                let k = (time_usec - t0 + self.step_us / 2) / self.step_us;
+                self.tick = k.max(self.tick + 1);
+            }
             Some(_) => self.tick += 1,
         }
         self.last_us = time_usec;
@@ -491,6 +515,11 @@ impl FrameReader {
         self.end = (self.end + n).min(self.buf.len());
     }
 
+    /// Whether bytes that may hold a frame are buffered.
+    pub fn has_frame(&self) -> bool {
+        self.end > self.start
+    }
+
     /// The next message of the ids `supported` accepts, if a whole one is buffered.
     pub fn next(&mut self, supported: impl Fn(u32) -> bool + Copy) -> Option<MavMessage> {
         loop {
@@ -639,8 +668,10 @@ impl Px4SimBackend {
             .and_then(|()| stream.set_write_timeout(Some(Duration::from_millis(1000))))
             .map_err(|e| sock("configure socket to", e))?;
         let step_us = step_ns / 1000;
+        let mut codec = Px4SimCodec::new(cfg, step_ns, ground_z_m);
+        codec.set_follow_world_time(!lockstep);
         let me = Self {
-            codec: Px4SimCodec::new(cfg, step_ns, ground_z_m),
+            codec,
             stream,
             reader: FrameReader::default(),
             cmd: ActuatorCommand::default(),
@@ -807,11 +838,20 @@ impl Px4SimBackend {
                     .truth_time_us()
                     .zip(self.codec.sensor_time_us())
                     .is_some_and(|(t, s)| t >= s);
-            if have_sensor && truth_ok {
+            if have_sensor && truth_ok && (self.lockstep || !self.reader.has_frame()) {
                 return true;
             }
             if let Some(msg) = self.next_msg() {
                 match msg {
+                    MavMessage::HIL_SENSOR(d) if have_sensor && !self.lockstep => {
+                        // Realtime: a newer sample is already here: it wins
+                        // (no backlog; the tick follows the world's time).
+                        if let SensorOutcome::Dropped(f) | SensorOutcome::AcceptedAfterGap(f) =
+                            self.codec.on_sensor(&d)
+                        {
+                            self.push_fault(f);
+                        }
+                    }
                     MavMessage::HIL_SENSOR(d) if have_sensor => {
                         // The next step's sample before this step's truth:
                         // keep it for the next step, the previous truth stands.
@@ -1025,6 +1065,24 @@ mod tests {
                 fatal: false
             })
         ));
+    }
+
+    #[test]
+    fn realtime_ticks_follow_the_world_clock_and_skip() {
+        let mut c = Px4SimCodec::new(&cfg(), 4_000_000, 0.0);
+        c.set_follow_world_time(true);
+        c.on_sensor(&sensor(1_000_000));
+        assert_eq!(c.on_sensor(&sensor(1_012_000)), SensorOutcome::Accepted);
+        assert_eq!(c.tick(), 3);
+        assert_eq!(c.time_ns(), 12_000_000);
+        assert!(matches!(
+            c.on_sensor(&sensor(1_060_000)),
+            SensorOutcome::AcceptedAfterGap(BackendFault {
+                kind: BackendFaultKind::SensorGap { gap_ms: 48 },
+                fatal: false
+            })
+        ));
+        assert_eq!(c.tick(), 15);
     }
 
     #[test]

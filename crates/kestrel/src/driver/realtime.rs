@@ -21,6 +21,10 @@ use kestrel_nodes::graph::{Batch, Mailbox, Node, Phase, Port, Trigger};
 use kestrel_nodes::tasks::IoTask;
 use kestrel_nodes::{IoBackend, IoClock};
 
+/// With an external clock, io flies this long past the duration unless
+/// stopped first (the launcher stops the stack at the duration on its own
+/// time line), ns.
+pub const END_GRACE_NS: u64 = 1_000_000_000;
 /// io stops waiting for commands this long before its next plant deadline, ns.
 pub const RECEIPT_GUARD_NS: u64 = 20_000;
 /// Commands io may take between two plant ticks.
@@ -249,8 +253,8 @@ pub fn run_owner<B: IoBackend, S: IoBackend, O: Observer>(
 /// The tick owner over a backend whose world keeps time
 /// ([`IoClock::External`], e.g. a simulator that steps on its own clock):
 /// no stand, no pacer — [`IoBackend::step`] returns when the next sample is
-/// there. Stamps are `epoch + backend time`, with the epoch the wall time of
-/// the first sample.
+/// there. Stamps are `epoch + backend time`, the epoch the smallest
+/// `wall − backend time` seen so far (a stamp is never ahead of the wall clock).
 fn run_owner_external<B: IoBackend, O: Observer>(
     env: &Env<'_>,
     io: &mut IoTask<B>,
@@ -266,7 +270,9 @@ fn run_owner_external<B: IoBackend, O: Observer>(
     obs.started(now_ns());
     let mut epoch = None;
     tracing::info!(ticks = n, "external clock: the simulator paces the flight");
-    for _ in 0..n {
+    let end_ns = n * env.cfg.step_ns();
+    let mut first_stamp: Option<u64> = None;
+    loop {
         if env.stopping() {
             return Ok(false);
         }
@@ -275,8 +281,22 @@ fn run_owner_external<B: IoBackend, O: Observer>(
         let t = io.backend().time_ns();
         io.step(Phase::Sense, t, &inbox, &mut sensed);
         let t = io.backend().time_ns();
-        let e = *epoch.get_or_insert_with(|| now_ns().saturating_sub(t));
+        // Stamps never ahead of the wall clock: a sample that arrives early
+        // relative to the first (which may have come late) pulls the epoch back.
+        let e0 = now_ns().saturating_sub(t);
+        let e = *epoch.insert(epoch.map_or(e0, |e: u64| e.min(e0)));
         to_wall_clock(&mut sensed, e);
+        let stamp = t + e;
+        let first = *first_stamp.get_or_insert(stamp);
+        // The launcher ends the flight on its own time line (which starts at
+        // its first aligned sample, possibly a few steps after ours); io goes
+        // on until told to stop, or a grace second past the duration.
+        if stamp.saturating_sub(first) >= end_ns + END_GRACE_NS {
+            // The final state.
+            ports.publish_port(Port::Truth, &sensed)?;
+            tracing::info!(ticks = n, "flight duration reached");
+            return Ok(true);
+        }
         obs.before_publish(now_ns(), &mut sensed);
         ports.publish(&decl, &sensed)?;
         let now = now_ns();
@@ -296,14 +316,6 @@ fn run_owner_external<B: IoBackend, O: Observer>(
         obs.counters(ports.lost(Port::Command), 0);
         unsupervised.check(env, io, now, true)?;
     }
-    inbox.clear();
-    sensed.clear();
-    let t = io.backend().time_ns();
-    io.step(Phase::Sense, t, &inbox, &mut sensed);
-    to_wall_clock(&mut sensed, epoch.unwrap_or(0));
-    ports.publish_port(Port::Truth, &sensed)?;
-    tracing::info!(ticks = n, "flight duration reached");
-    Ok(true)
 }
 
 /// Publish the vehicle on the stand every plant period (IMU at its rate)
