@@ -230,3 +230,80 @@ impl IoSection {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use crate::{ConfigError, IoBackendKind, RotorCurve, TcpRole, parse};
+
+    fn jmavsim() -> String {
+        std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../config/jmavsim.toml"
+        ))
+        .unwrap()
+    }
+
+    fn field_of(text: &str) -> String {
+        match parse(text, "t.toml") {
+            Err(ConfigError::Invalid { error, .. }) => error.field,
+            Err(e) => format!("other error: {e}"),
+            Ok(_) => "accepted".into(),
+        }
+    }
+
+    #[test]
+    fn jmavsim_config_selects_px4_sim_with_its_table() {
+        let c = parse(&jmavsim(), "jmavsim.toml").unwrap();
+        assert_eq!(c.io.backend, IoBackendKind::PxSim);
+        let p = c.io.px4_sim.unwrap();
+        assert_eq!(p.role, TcpRole::Connect);
+        assert_eq!(p.rotor_curve, RotorCurve::Linear);
+        assert_eq!(p.motor_order, [0, 1, 2, 3]);
+    }
+
+    #[test]
+    fn bad_px4_sim_keys_are_named() {
+        let t = jmavsim();
+        let bad = [
+            (
+                "address = \"127.0.0.1:4560\"",
+                "address = \"localhost\"",
+                "io.px4_sim.address",
+            ),
+            (
+                "motor_order = [0, 1, 2, 3]",
+                "motor_order = [0, 1, 1, 3]",
+                "io.px4_sim.motor_order",
+            ),
+            (
+                "rotor_max_thrust_n = 4.0              # N at u = 1",
+                "rotor_max_thrust_n = -4.0",
+                "io.px4_sim.rotor_max_thrust_n",
+            ),
+            (
+                "truth_interval_ms = 4.0",
+                "truth_interval_ms = 0.0",
+                "io.px4_sim.truth_interval_ms",
+            ),
+            (
+                "sensor_timeout_ms = 1000",
+                "sensor_timeout_ms = 5",
+                "io.px4_sim.sensor_timeout_ms",
+            ),
+            ("system_id = 1", "system_id = 0", "io.px4_sim.system_id"),
+            (
+                "[io]\nbackend = \"px4_sim\"",
+                "[io]\nbackend = \"sim\"",
+                "io.px4_sim",
+            ),
+        ];
+        for (from, to, field) in bad {
+            assert!(t.contains(from), "{from}");
+            assert_eq!(field_of(&t.replacen(from, to, 1)), field, "{to}");
+        }
+        // backend px4_sim without the table.
+        let cut = t.find("[io.px4_sim]").unwrap();
+        assert_eq!(field_of(&t[..cut]), "io.px4_sim");
+    }
+}
