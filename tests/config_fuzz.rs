@@ -286,6 +286,8 @@ fn sample(seed: u64, count: Option<usize>) -> (Vec<Case>, usize) {
     let mut rng = Rng(seed);
     let mut groups = all_cases();
     let total: usize = groups.iter().map(Vec::len).sum();
+    // At least one mutant of every (kind, file) group, however many files config/ holds.
+    let count = count.map(|c| c.max(groups.len()));
     for g in &mut groups {
         rng.shuffle(g);
     }
