@@ -15,8 +15,10 @@
 //! Adding an io backend: implement [`kestrel_nodes::IoBackend`] and add its
 //! arm to the `match` in [`run`] plus its `[io] backend` config value.
 //!
-//! Backends: `sim` ([`IoSim`], the vehicle on the stand is the same plant,
-//! never stepped, with a perfect IMU) and `linux` ([`kestrel_nodes::LinuxIo`]
+//! Backends (`[io] backend`): `sim` ([`IoSim`], the vehicle on the stand is
+//! the same plant, never stepped, with a perfect IMU), `px4_sim`
+//! ([`Px4SimBackend`], an external simulator that keeps time,
+//! [`kestrel_nodes::IoClock::External`]) and `linux` ([`kestrel_nodes::LinuxIo`]
 //! on the kernel's sysfs/devfs under `io.linux.device_root`: the motors go to
 //! the safe pulse when the devices are opened, the stand is the real IMU
 //! ([`kestrel_nodes::LinuxStand`]), and the motors go back to the safe pulse
@@ -32,6 +34,7 @@ use kestrel_bus::msg::mode;
 use kestrel_bus::now_ns;
 use kestrel_config::IoBackendKind;
 use kestrel_hw::sysfs::KernelSysfs;
+use kestrel_mavlink::px4sim::Px4SimBackend;
 use kestrel_nodes::graph::Node;
 use kestrel_nodes::tasks::IoTask;
 use kestrel_nodes::{IoBackend, IoSim};
@@ -46,28 +49,45 @@ const IDLE_POLL_MS: u64 = 5;
 /// Parameter, bus or timeout errors.
 pub fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     let cfg = &ctx.cfg;
-    if cfg.io.backend == IoBackendKind::Linux {
-        let Some(linux) = cfg.io.linux.as_ref() else {
-            anyhow::bail!(
-                "io.backend = \"linux\" without [io.linux] (the config check refuses this)"
-            );
-        };
-        let backend = kestrel_nodes::LinuxIo::open(linux, cfg.step_ns(), KernelSysfs)
-            .context("io: opening the Linux hardware backend ([io.linux])")?;
-        let (backend, stand) = backend.share();
-        let io = IoTask::new(backend, cfg);
-        return fly(ctx, io, stand);
+    match (cfg.io.backend, &cfg.io.linux, &cfg.io.px4_sim) {
+        (IoBackendKind::Linux, Some(linux), _) => {
+            let backend = kestrel_nodes::LinuxIo::open(linux, cfg.step_ns(), KernelSysfs)
+                .context("io: opening the Linux hardware backend ([io.linux])")?;
+            let (backend, stand) = backend.share();
+            let io = IoTask::new(backend, cfg);
+            fly(ctx, io, stand)
+        }
+        (IoBackendKind::PxSim, _, Some(px)) => {
+            let ground_z = cfg.plant.ground_z_m.unwrap_or(0.0);
+            tracing::info!(address = %px.address, role = ?px.role, "io: opening the px4_sim link");
+            let backend = Px4SimBackend::open(px, cfg.step_ns(), ground_z, ctx.lockstep)
+                .context("io: the simulator link (io.px4_sim) could not be opened")?;
+            let io = IoTask::new(backend, cfg);
+            // Unused: an external clock has no stand.
+            let stand = sim_stand(cfg)?;
+            fly(ctx, io, stand)
+        }
+        (IoBackendKind::Sim, _, _) => {
+            let backend = IoSim::new(cfg.plant_params(), cfg.initial_state(), cfg.imu_params())
+                .context("io: invalid plant parameters")?;
+            let stand = sim_stand(cfg)?;
+            fly(ctx, IoTask::new(backend, cfg), stand)
+        }
+        (backend, _, _) => anyhow::bail!(
+            "io.backend = {backend:?} without its [io.*] table (the config check refuses this)"
+        ),
     }
-    let backend = IoSim::new(cfg.plant_params(), cfg.initial_state(), cfg.imu_params())
-        .context("io: invalid plant parameters")?;
-    // The vehicle on the stand: the same plant, never stepped, perfect IMU.
-    let stand = IoSim::new(
+}
+
+/// The vehicle on the stand: the same plant, never stepped, perfect IMU
+/// (realtime with the simulated plant).
+fn sim_stand(cfg: &kestrel_config::StackConfig) -> anyhow::Result<IoSim> {
+    IoSim::new(
         cfg.plant_params(),
         cfg.initial_state(),
         ImuParams::perfect(cfg.imu_rate_hz()),
     )
-    .context("io: invalid plant parameters")?;
-    fly(ctx, IoTask::new(backend, cfg), stand)
+    .context("io: invalid plant parameters")
 }
 
 fn fly<B: IoBackend, S: IoBackend>(

@@ -1,0 +1,458 @@
+//! Kestrel against PX4's real jMAVSim (headless, lockstep) over the Simulator
+//! MAVLink API (`[io] backend = "px4_sim"`, config/jmavsim.toml): a simulator
+//! the project did not write, with its own rigid body, rotor model, sensor
+//! noise and wind. Needs Java and `shared/sim/jmavsim` (prerequisite
+//! `jmavsim`: fails under CI when missing, a visible failure otherwise).
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+#[path = "fly_support/mod.rs"]
+mod fly_support;
+use fly_support::*;
+use kestrel_bus::msg::{ActuatorCommand, PlantTruth};
+use kestrel_recorder::LogEvent;
+use kestrel_system_tests::prereq::{JMAVSIM, jmavsim_dir};
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+#[test]
+fn prerequisite_jmavsim() {
+    JMAVSIM.assert_present();
+}
+
+/// A jMAVSim process started with `run.sh --bg`, stopped (SIGTERM, then
+/// SIGKILL) on drop.
+struct Jmavsim {
+    pid: u32,
+    port: u16,
+}
+
+impl Jmavsim {
+    fn start(log: &Path) -> Self {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let o = Command::new(jmavsim_dir().join("run.sh"))
+            .args(["--lockstep", "--speed", "20", "--bg", "--log"])
+            .arg(log)
+            .arg("--pidfile")
+            .arg(log.with_extension("pid"))
+            .arg(port.to_string())
+            .stdin(Stdio::null())
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "jMAVSim did not start: {}\n{}",
+            String::from_utf8_lossy(&o.stderr),
+            std::fs::read_to_string(log).unwrap_or_default()
+        );
+        let pid = String::from_utf8_lossy(&o.stdout).trim().parse().unwrap();
+        Self { pid, port }
+    }
+
+    fn signal(&self, sig: &str) {
+        let _ = Command::new("kill")
+            .args([sig, &self.pid.to_string()])
+            .status();
+    }
+}
+
+impl Drop for Jmavsim {
+    fn drop(&mut self) {
+        self.signal("-TERM");
+        for _ in 0..30 {
+            if !pid_alive(self.pid) {
+                return;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
+        self.signal("-KILL");
+    }
+}
+
+/// config/jmavsim.toml pointed at `port`, with `duration_s`.
+fn config(dir: &Path, port: u16, duration_s: f64) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(repo().join("config/jmavsim.toml")).unwrap();
+    let text = text
+        .replace(
+            "address = \"127.0.0.1:4560\"",
+            &format!("address = \"127.0.0.1:{port}\""),
+        )
+        .replace(
+            "duration_s = 60.0",
+            &format!("duration_s = {duration_s:.1}"),
+        );
+    assert!(text.contains(&format!("127.0.0.1:{port}")));
+    let p = dir.join("jmavsim.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn angle_deg(a: [f64; 4], b: [f64; 4]) -> f64 {
+    let d: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
+    2.0 * d.abs().min(1.0).acos().to_degrees()
+}
+
+/// Take off from jMAVSim's ground at (0, 0, 0) and hover at χd = (0, 0, −1.5)
+/// m for 60 s of simulated time (lockstep).
+///
+/// Asserts: the flight completes; the height converges (|z − zd| < 0.1 m at
+/// the end, from the simulator's own truth); the horizontal error stays
+/// bounded (< 0.5 m over the last 20 s; measured 0.13–0.32 m in 4 runs: the
+/// paper's kx = 0.1 1/s² turns a tilt-estimate error of 0.1° into a
+/// steady offset of g·tan(0.1°)/kx ≈ 0.17 m, and jMAVSim's wind is not
+/// seeded — the 0.1 m is NOT met horizontally with the paper's gains); the estimator's
+/// attitude (the R̂ the law used, ActuatorCommand) against jMAVSim's truth
+/// (HIL_STATE_QUATERNION of the IMU's step) has rms < 2° while airborne;
+/// no failsafe event; the log is complete (one truth per step, nothing lost).
+#[test]
+fn takeoff_and_hover_against_jmavsim_lockstep() {
+    if !JMAVSIM.available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let sim = Jmavsim::start(&tmp.path().join("jmavsim.log"));
+    let duration = 60.0;
+    let cfg = config(tmp.path(), sim.port, duration);
+    let out = tmp.path().join("run");
+    let started = std::time::Instant::now();
+    let o = fly(&cfg, &out, &instance("jmavsim"), &[]);
+    let wall = started.elapsed().as_secs_f64();
+    assert_ok(&o, "kestrel fly against jMAVSim");
+    drop(sim);
+    let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        stdout.contains("0 failsafe events"),
+        "failsafe events:\n{stdout}"
+    );
+    assert!(stdout.contains("0 lost by the recorder"), "{stdout}");
+
+    let msgs = kestrel_recorder::read_mcap(out.join("flight.mcap")).unwrap();
+    let truth: Vec<PlantTruth> = msgs
+        .iter()
+        .filter(|(t, _, _)| t == "/plant_truth")
+        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
+        .collect();
+    let cmds: Vec<ActuatorCommand> = msgs
+        .iter()
+        .filter(|(t, _, _)| t == "/actuator_command")
+        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
+        .collect();
+    let events: Vec<LogEvent> = msgs
+        .iter()
+        .filter(|(t, _, _)| t == "/event")
+        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
+        .collect();
+    let failsafes: Vec<&LogEvent> = events
+        .iter()
+        .filter(|e| e.kind == "failsafe" || e.text.contains("io backend"))
+        .collect();
+    assert!(
+        failsafes.is_empty(),
+        "failsafe or backend events: {failsafes:#?}"
+    );
+    // One truth per 4 ms step (plus the final state), stamps on the step grid.
+    let steps = (duration * 250.0) as usize;
+    assert_eq!(truth.len(), steps + 1, "truth samples");
+    for (k, t) in truth.iter().enumerate() {
+        assert_eq!(t.header.stamp_ns, k as u64 * 4_000_000, "truth {k}");
+    }
+    // Take-off: starts on the ground, leaves it.
+    assert_eq!(truth[0].ground_contact, 1, "{:?}", truth[0]);
+    assert!(truth[0].position_m[2].abs() < 0.02);
+    let fin = truth.last().unwrap();
+    let ez = (fin.position_m[2] + 1.5).abs();
+    assert!(ez < 0.1, "final height error {ez} m: {:?}", fin.position_m);
+    let late = &truth[truth.len() - 20 * 250..];
+    let eh_max = late
+        .iter()
+        .map(|t| t.position_m[0].hypot(t.position_m[1]))
+        .fold(0.0, f64::max);
+    assert!(
+        eh_max < 0.5,
+        "horizontal error over the last 20 s: max {eh_max} m"
+    );
+    // Estimator vs truth: the command answering the IMU sample of step k
+    // used R̂(k); jMAVSim's truth of step k is the truth stamped k.
+    let mut sq = 0.0;
+    let mut n = 0usize;
+    let mut max_err: f64 = 0.0;
+    for c in &cmds {
+        let k = (c.header.source_stamp_ns / 4_000_000) as usize;
+        if c.attitude_wxyz == [0.0; 4] || k >= truth.len() || truth[k].ground_contact != 0 {
+            continue;
+        }
+        let e = angle_deg(c.attitude_wxyz, truth[k].quaternion_wxyz);
+        sq += e * e;
+        n += 1;
+        max_err = max_err.max(e);
+    }
+    assert!(n > steps / 2, "only {n} airborne commands with an estimate");
+    let rms = (sq / n as f64).sqrt();
+    assert!(
+        rms < 2.0,
+        "estimator attitude error rms {rms}° (max {max_err}°)"
+    );
+    let fe = fin.position_m;
+    eprintln!(
+        "jMAVSim hover: final position ({:.3}, {:.3}, {:.3}) m, height error {ez:.3} m, horizontal max over the last 20 s {eh_max:.3} m; estimator attitude error rms {rms:.3}° max {max_err:.3}° over {n} commands; {duration} s simulated in {wall:.1} s wall ({:.1}x real time)",
+        fe[0],
+        fe[1],
+        fe[2],
+        duration / wall
+    );
+}
+
+/// The connection drops mid-flight (jMAVSim killed): io reports a fatal
+/// backend fault, the motors go to the disarmed output, the failsafe event is
+/// logged, the launcher exits non-zero naming the cause, and the flight log
+/// is intact up to the drop.
+#[test]
+fn jmavsim_dropping_the_connection_is_a_logged_failsafe_and_a_clear_exit() {
+    if !JMAVSIM.available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let sim = Jmavsim::start(&tmp.path().join("jmavsim.log"));
+    let cfg = config(tmp.path(), sim.port, 120.0);
+    let out = tmp.path().join("run");
+    let child = fly_cmd(&cfg, &out, &instance("jmavsim_drop"), &[])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until the flight is under way (the log is being written), then
+    // kill the simulator.
+    wait_for(60.0, "the lockstep flight to start", || {
+        std::fs::read_to_string(out.join("stack.log"))
+            .is_ok_and(|l| l.contains("lockstep flight starts"))
+    });
+    wait_for(30.0, "the flight log to grow", || {
+        out.join("flight.mcap")
+            .metadata()
+            .is_ok_and(|m| m.len() > 100_000)
+    });
+    sim.signal("-KILL");
+    let o = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+    let stderr = String::from_utf8_lossy(&o.stderr).to_string();
+    let ctx = format!("\n--- stdout\n{stdout}\n--- stderr\n{stderr}");
+    assert!(!o.status.success(), "the launcher must fail{ctx}");
+    assert!(
+        stderr.contains("link or device lost") || stdout.contains("link or device lost"),
+        "the exit names the lost link{ctx}"
+    );
+    assert!(!stderr.contains("panicked"), "{ctx}");
+    let msgs = kestrel_recorder::read_mcap(out.join("flight.mcap"))
+        .unwrap_or_else(|e| panic!("flight log unreadable: {e}{ctx}"));
+    let events: Vec<LogEvent> = msgs
+        .iter()
+        .filter(|(t, _, _)| t == "/event")
+        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
+        .collect();
+    assert!(
+        events
+            .iter()
+            .any(|e| e.kind == "failsafe" && e.text.contains("link or device lost")),
+        "no failsafe event for the lost link: {events:#?}{ctx}"
+    );
+    let truth = msgs.iter().filter(|(t, _, _)| t == "/plant_truth").count();
+    assert!(truth > 100, "log holds {truth} truths{ctx}");
+}
+
+fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// The mission against real jMAVSim (lockstep): take off from the
+/// ground at (0, 0, 0) to χd = (0, 0, −1.5) m (the config's setpoint), then a
+/// pymavlink ground station (tests/mavlink/mission.py, through Kestrel's
+/// telemetry link: the existing position-request path) sends (2, −1, −2) m
+/// once A is held, then MAV_CMD_NAV_LAND once B is held; Kestrel lands and
+/// disarms.
+///
+/// Asserts: the GCS saw every step and the disarm; from jMAVSim's truth the
+/// vehicle passed within 0.1 m of A and of B, ended on the ground (|z| <
+/// 0.05 m), below B (horizontal error < 0.3 m — see the hover test for why
+/// not 0.1 m), disarmed; estimator attitude error vs truth rms < 2° while
+/// airborne; no failsafe or backend event; one truth per step in the log.
+#[test]
+fn mission_takeoff_two_waypoints_land_disarm_against_jmavsim() {
+    if !JMAVSIM.available() || !kestrel_system_tests::prereq::PYMAVLINK.available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let sim = Jmavsim::start(&tmp.path().join("jmavsim.log"));
+    let duration = 150.0;
+    let cfg = config(tmp.path(), sim.port, duration);
+    let gcs_port = free_udp_port();
+    let tel_port = free_udp_port();
+    let mut text = std::fs::read_to_string(&cfg).unwrap();
+    text.push_str(&format!(
+        "\n[telemetry]\nenabled = true\ntarget = \"127.0.0.1:{gcs_port}\"\nbind = \"127.0.0.1:{tel_port}\"\nattitude_hz = 10.0\nposition_hz = 25.0\n"
+    ));
+    std::fs::write(&cfg, text).unwrap();
+    let gcs = Command::new("python3")
+        .arg(repo().join("tests/mavlink/mission.py"))
+        .args(["--port", &gcs_port.to_string(), "--timeout", "150"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let out = tmp.path().join("run");
+    let started = std::time::Instant::now();
+    let o = fly(&cfg, &out, &instance("jmavsim_mission"), &[]);
+    let wall = started.elapsed().as_secs_f64();
+    let g = gcs.wait_with_output().unwrap();
+    drop(sim);
+    let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+    let gcs_out = String::from_utf8_lossy(&g.stdout).to_string();
+    let ctx = format!(
+        "\n--- fly stdout\n{stdout}\n--- gcs\n{gcs_out}{}",
+        String::from_utf8_lossy(&g.stderr)
+    );
+    assert_ok(&o, "kestrel fly (jMAVSim mission)");
+    assert!(g.status.success(), "the GCS mission did not complete{ctx}");
+    let report: serde_json::Value = serde_json::from_str(gcs_out.trim()).unwrap();
+    let steps: Vec<&str> = report["steps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["what"].as_str().unwrap())
+        .collect();
+    assert_eq!(steps, ["reached A", "reached B, LAND", "disarmed"], "{ctx}");
+
+    let msgs = kestrel_recorder::read_mcap(out.join("flight.mcap")).unwrap();
+    let truth: Vec<PlantTruth> = msgs
+        .iter()
+        .filter(|(t, _, _)| t == "/plant_truth")
+        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
+        .collect();
+    let cmds: Vec<ActuatorCommand> = msgs
+        .iter()
+        .filter(|(t, _, _)| t == "/actuator_command")
+        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
+        .collect();
+    let events: Vec<LogEvent> = msgs
+        .iter()
+        .filter(|(t, _, _)| t == "/event")
+        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
+        .collect();
+    let bad: Vec<&LogEvent> = events
+        .iter()
+        .filter(|e| e.kind == "failsafe" || e.text.contains("io backend"))
+        .collect();
+    assert!(bad.is_empty(), "failsafe or backend events: {bad:#?}{ctx}");
+    assert!(
+        events
+            .iter()
+            .any(|e| e.text.contains("touchdown, disarmed")),
+        "no touchdown event: {events:#?}"
+    );
+    let steps_n = (duration * 250.0) as usize;
+    assert_eq!(truth.len(), steps_n + 1, "truth samples");
+    assert_eq!(truth[0].ground_contact, 1);
+    let dist = |p: [f64; 3], q: [f64; 3]| {
+        ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+    };
+    let a = [0.0, 0.0, -1.5];
+    let b = [2.0, -1.0, -2.0];
+    let da = truth
+        .iter()
+        .map(|t| dist(t.position_m, a))
+        .fold(f64::INFINITY, f64::min);
+    let db = truth
+        .iter()
+        .map(|t| dist(t.position_m, b))
+        .fold(f64::INFINITY, f64::min);
+    assert!(da < 0.1, "closest approach to A {da} m");
+    assert!(db < 0.1, "closest approach to B {db} m");
+    let fin = truth.last().unwrap();
+    let p = fin.position_m;
+    assert_eq!(fin.ground_contact, 1, "not on the ground at the end: {p:?}");
+    assert!(p[2].abs() < 0.05, "final z {} m", p[2]);
+    let eh = (p[0] - b[0]).hypot(p[1] - b[1]);
+    assert!(eh < 0.3, "landed {eh} m from below B: {p:?}");
+    assert_eq!(cmds.last().map(|c| c.armed), Some(0), "not disarmed");
+    let mut sq = 0.0;
+    let mut n = 0usize;
+    for c in &cmds {
+        let k = (c.header.source_stamp_ns / 4_000_000) as usize;
+        if c.attitude_wxyz == [0.0; 4] || k >= truth.len() || truth[k].ground_contact != 0 {
+            continue;
+        }
+        let e = angle_deg(c.attitude_wxyz, truth[k].quaternion_wxyz);
+        sq += e * e;
+        n += 1;
+    }
+    assert!(n > 1000, "{n} airborne commands");
+    let rms = (sq / n as f64).sqrt();
+    assert!(rms < 2.0, "estimator attitude error rms {rms}°");
+    eprintln!(
+        "jMAVSim mission: closest to A {da:.3} m, to B {db:.3} m; landed at ({:.3}, {:.3}, {:.3}) m, {eh:.3} m from below B; estimator rms {rms:.3}°; GCS {gcs_out}; {duration} s simulated in {wall:.1} s wall",
+        p[0], p[1], p[2]
+    );
+}
+
+/// `timing = "realtime"` against free-running jMAVSim (no lockstep: the
+/// simulator paces at 250 Hz of wall time, ticks follow its `time_usec`):
+/// the flight completes and the height converges (< 0.2 m at the end of
+/// 20 s). Wall-clock bound: a loaded machine may see IMU-stale events,
+/// which are not asserted away.
+#[test]
+fn realtime_flight_against_free_running_jmavsim() {
+    if !JMAVSIM.available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let log = tmp.path().join("jmavsim.log");
+    let o = Command::new(jmavsim_dir().join("run.sh"))
+        .args(["--bg", "--log"])
+        .arg(&log)
+        .arg("--pidfile")
+        .arg(log.with_extension("pid"))
+        .arg(port.to_string())
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "jMAVSim did not start");
+    let sim = Jmavsim {
+        pid: String::from_utf8_lossy(&o.stdout).trim().parse().unwrap(),
+        port,
+    };
+    let cfg = config(tmp.path(), sim.port, 20.0);
+    let text = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("timing = \"lockstep\"", "timing = \"realtime\"");
+    assert!(text.contains("timing = \"realtime\""));
+    std::fs::write(&cfg, text).unwrap();
+    let out = tmp.path().join("run");
+    let o = fly(&cfg, &out, &instance("jmavsim_rt"), &[]);
+    drop(sim);
+    assert_ok(&o, "kestrel fly (realtime) against jMAVSim");
+    let msgs = kestrel_recorder::read_mcap(out.join("flight.mcap")).unwrap();
+    let truth: Vec<PlantTruth> = msgs
+        .iter()
+        .filter(|(t, _, _)| t == "/plant_truth")
+        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
+        .collect();
+    assert!(
+        truth.len() > 4000,
+        "{} truths in 20 s at 250 Hz",
+        truth.len()
+    );
+    let fin = truth.last().unwrap().position_m;
+    assert!((fin[2] + 1.5).abs() < 0.2, "final {fin:?}");
+    eprintln!("jMAVSim realtime: {} truths, final {fin:?}", truth.len());
+}
