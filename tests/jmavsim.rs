@@ -456,3 +456,64 @@ fn realtime_flight_against_free_running_jmavsim() {
     assert!((fin[2] + 1.5).abs() < 0.2, "final {fin:?}");
     eprintln!("jMAVSim realtime: {} truths, final {fin:?}", truth.len());
 }
+
+/// `kestrel fly --sim-command`: the launcher starts jMAVSim itself (run.sh in
+/// the foreground, i.e. java), flies 10 s of lockstep hover against it and
+/// stops it afterwards. Asserts: the flight succeeds and halves its 1.5 m
+/// error to the setpoint (the simulator really flew), `sim.log` in the run folder holds
+/// jMAVSim's output, stack.log says it was started and stopped, and no
+/// process of that command is left once `kestrel fly` returned. A config
+/// that is not px4_sim refuses `--sim-command` with exit 2 naming the flag.
+#[test]
+fn fly_starts_and_stops_the_simulator_of_sim_command() {
+    if !JMAVSIM.available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let cfg = config(tmp.path(), port, 10.0);
+    let out = tmp.path().join("run");
+    let cmd = format!(
+        "exec {} --lockstep --speed 20 --log {} {port}",
+        jmavsim_dir().join("run.sh").display(),
+        out.join("sim.log").display()
+    );
+    let o = fly(
+        &cfg,
+        &out,
+        &instance("jmavsim_simcmd"),
+        &["--sim-command", &cmd],
+    );
+    assert_ok(&o, "kestrel fly --sim-command");
+    let stack_log = std::fs::read_to_string(out.join("stack.log")).unwrap();
+    assert!(
+        stack_log.contains("--sim-command: started") && stack_log.contains("simulator stopped"),
+        "{stack_log}"
+    );
+    let sim_log = std::fs::read_to_string(out.join("sim.log")).unwrap();
+    assert!(!sim_log.trim().is_empty(), "sim.log is empty");
+    let left = processes_mentioning(&format!("127.0.0.1:{port}"));
+    assert!(left.is_empty(), "simulator processes left: {left:?}");
+    // From the ground at 1.5 m below χd: the error must at least have halved.
+    let s = summary_json(&out);
+    let e = s["final_position_error_norm_m"].as_f64().unwrap();
+    assert!(e < 0.75, "did not fly toward χd: final error {e} m\n{s}");
+
+    let plain = repo().join("config/paper.toml");
+    let o = fly(
+        &plain,
+        &tmp.path().join("plain"),
+        &instance("jmavsim_simcmd_refused"),
+        &["--sim-command", "true"],
+    );
+    assert_eq!(o.status.code(), Some(2), "{o:?}");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--sim-command") && err.contains("px4_sim"),
+        "{err}"
+    );
+}

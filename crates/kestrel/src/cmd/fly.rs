@@ -98,6 +98,13 @@ pub struct FlyArgs {
     /// Fly a config that `kestrel certify` finds unstable as deployed (for experiments).
     #[arg(long)]
     pub allow_unstable: bool,
+    /// Start the external simulator of an `[io] backend = "px4_sim"` flight
+    /// with `sh -c CMD` before the stack (output appended to `sim.log` in the
+    /// run folder) and stop it (SIGTERM to its process group, SIGKILL after
+    /// --grace-ms) when the flight ends, e.g.
+    /// `--sim-command '../shared/sim/jmavsim/run.sh --lockstep 4560'`.
+    #[arg(long, value_name = "CMD")]
+    pub sim_command: Option<String>,
 }
 
 /// Progress line period on a terminal, ns.
@@ -138,6 +145,13 @@ fn validate(args: &FlyArgs) -> anyhow::Result<(StackConfig, PathBuf)> {
         args.timing,
         args.duration_s,
     )?;
+    if args.sim_command.is_some() && cfg.io.backend != kestrel_config::IoBackendKind::PxSim {
+        return Err(crate::UsageError(format!(
+            "--sim-command starts an external simulator, which only io.backend = \"px4_sim\" flies (this config's backend is {:?}): drop --sim-command or use a px4_sim config such as config/jmavsim.toml",
+            cfg.io.backend
+        ))
+        .into());
+    }
     // The stability check (`kestrel certify`) runs before anything starts.
     crate::certify::gate(&cfg, args.allow_unstable)?;
     let config_path = args
@@ -207,6 +221,8 @@ struct Flight {
     started: u64,
     /// The launcher's bus node (dropped after its ports).
     _bus: Bus,
+    /// The external simulator of `--sim-command` (stopped after the stack).
+    sim: Option<super::fly_sim::SimProcess>,
 }
 
 impl Flight {
@@ -241,6 +257,25 @@ impl Flight {
         )?;
         // After every Bus::open: iceoryx2 installs its own handler first (see kestrel-rt).
         let shutdown = kestrel_rt::ShutdownFlag::install()?;
+        let sim = match &args.sim_command {
+            Some(c) => {
+                let sim = super::fly_sim::SimProcess::start(
+                    c,
+                    &run_dir.path().join("sim.log"),
+                    args.grace_ms,
+                )?;
+                log_line(
+                    &log,
+                    "launcher",
+                    &format!(
+                        "--sim-command: started `{c}` (pid {}), output in sim.log",
+                        sim.pid()
+                    ),
+                );
+                Some(sim)
+            }
+            None => None,
+        };
         let spawner = Spawner::new(exe, config_path, &cfg, bench_args(args), log.clone());
         let mut me = Self {
             lockstep,
@@ -263,6 +298,7 @@ impl Flight {
             supervisor: Supervisor::new(&cfg),
             reports: Reports::default(),
             started,
+            sim,
             cfg,
         };
         me.announce(now_ns(), mode::NORMAL);
@@ -566,6 +602,10 @@ impl Flight {
     /// 5. Stop: attitude first (motors to zero), then io, guidance, vision.
     fn stop(&mut self) {
         self.table.stop_in_order(self.grace_ms, &self.log);
+        if let Some(sim) = self.sim.as_mut() {
+            sim.stop();
+            log_line(&self.log, "launcher", "--sim-command: simulator stopped");
+        }
         self.announce(now_ns(), mode::STOPPING);
     }
 

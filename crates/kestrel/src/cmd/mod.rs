@@ -8,6 +8,7 @@ pub mod fly_procs;
 pub mod fly_recorder;
 pub mod fly_report;
 pub mod fly_restart;
+pub mod fly_sim;
 pub mod goto;
 pub mod install;
 pub mod log;
