@@ -177,6 +177,7 @@ impl StackConfig {
             position_noise_std_m: self.camera.position_noise_std_m,
             dropout_probability: self.camera.dropout_probability,
             seed: self.camera.seed,
+            attitude_noise_std_rad: self.camera.attitude_noise_std_deg.map(f64::to_radians),
         }
     }
 

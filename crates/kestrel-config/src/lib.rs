@@ -383,6 +383,12 @@ pub struct CameraSection {
     /// Noise/dropout seed. Default 2.
     #[serde(default = "default_camera_seed")]
     pub seed: u64,
+    /// Set: the camera is a motion-capture system that also measures the
+    /// attitude, with this white noise per body axis, degrees, in [0, 11.45]
+    /// (`kestrel_plant::camera::ATTITUDE_NOISE_STD_RAD`); the estimator
+    /// (`[estimator] attitude_weight`) then uses it. Default: position only.
+    #[serde(default)]
+    pub attitude_noise_std_deg: Option<f64>,
 }
 
 fn default_camera_seed() -> u64 {
@@ -397,6 +403,7 @@ impl Default for CameraSection {
             position_noise_std_m: 0.0,
             dropout_probability: 0.0,
             seed: default_camera_seed(),
+            attitude_noise_std_deg: None,
         }
     }
 }

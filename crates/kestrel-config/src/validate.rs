@@ -221,6 +221,18 @@ impl StackConfig {
         let cam_rate = self.camera.rate_hz.unwrap_or(step_hz);
         period_ticks("camera.rate_hz", cam_rate, step_hz)?;
         latency_ticks("camera.latency_ms", self.camera.latency_ms, step_ns)?;
+        if let Some(a) = self.camera.attitude_noise_std_deg {
+            let max_deg = kestrel_plant::camera::ATTITUDE_NOISE_STD_RAD
+                .max
+                .to_degrees();
+            if !(a.is_finite() && (0.0..=max_deg).contains(&a)) {
+                return Err(FieldError::num(
+                    "camera.attitude_noise_std_deg",
+                    a,
+                    format!("must be finite and in [0, {max_deg:.2}] degrees"),
+                ));
+            }
+        }
 
         // Single-parameter bounds: the library structs' own validation.
         self.library_validation()?;

@@ -8,7 +8,9 @@ use crate::failsafe::{
     AttitudeFailsafeParams, AttitudeMode, EventQueue, FailsafeEvent, SETPOINT_MODE_LAND,
     SETPOINT_MODE_LAND_DESCENT, SETPOINT_MODE_TOUCHDOWN, TimedEvent, UnwatchedTime,
 };
-use kestrel_bus::msg::{ActuatorCommand, AttitudeSetpoint, Header, ImuSample, imu_fields, mode};
+use kestrel_bus::msg::{
+    ActuatorCommand, AttitudeSetpoint, Header, ImuSample, PoseSample, imu_fields, mode,
+};
 use kestrel_config::{InitialAlignment, StackConfig};
 use kestrel_control::ParamError;
 use kestrel_control::attitude::{AttitudeController, AttitudeInput, AttitudeParams};
@@ -83,6 +85,8 @@ struct EstimatorState {
     alignment: InitialAlignment,
     /// Stamp of the last sample fed to the filter (its dt), ns.
     last_stamp_ns: Option<u64>,
+    /// The newest vision/mocap attitude not yet fed to the filter.
+    pose_attitude: Option<nalgebra::UnitQuaternion<f64>>,
 }
 
 /// Counters of the attitude node for `ProcessStatus`.
@@ -153,8 +157,25 @@ impl AttitudeNode {
             filter: AttitudeEstimator::new(params)?,
             alignment,
             last_stamp_ns: None,
+            pose_attitude: None,
         });
         Ok(self)
+    }
+
+    /// A pose from the vision process: with an estimator, a valid pose that
+    /// carries an attitude (`has_attitude`, a motion-capture system or a
+    /// simulator's truth through `[camera] attitude_noise_std_deg`) is fed
+    /// once to the estimator's attitude term (`estimator.attitude_weight`)
+    /// with the next IMU sample. Its camera latency is not compensated (the
+    /// attitude is up to `camera.latency_ms` old: fine in hover, a small lag
+    /// in fast manoeuvres, weighted by `attitude_weight`). Otherwise ignored.
+    pub fn on_pose(&mut self, pose: &PoseSample) {
+        let Some(est) = self.estimator.as_mut() else {
+            return;
+        };
+        if pose.has_attitude != 0 && pose.valid == kestrel_bus::msg::pose_validity::VALID {
+            est.pose_attitude = unit_quaternion_wxyz(&pose.quaternion_wxyz);
+        }
     }
 
     /// The estimator's newest output (R̂, Ω̂, b̂), `None` without an estimator or
@@ -429,7 +450,7 @@ impl AttitudeNode {
             attitude: if has(imu_fields::ATTITUDE) {
                 unit_quaternion_wxyz(&imu.quaternion_wxyz)
             } else {
-                None
+                est.pose_attitude.take()
             },
         };
         let dt_s = match est.last_stamp_ns {

@@ -434,6 +434,12 @@ const ATTITUDE_INPUTS: &[InputDecl] = &[
         need: Need::Latest,
         queue: 16,
     },
+    // The vision/mocap attitude for the estimator (poses with `has_attitude`).
+    InputDecl {
+        port: Port::Pose,
+        need: Need::Latest,
+        queue: 8,
+    },
 ];
 
 impl AttitudeTask {
@@ -472,6 +478,9 @@ impl Node for AttitudeTask {
         }
         if let Some(sp) = inbox.attitude_setpoint.last() {
             self.node.on_setpoint(sp);
+        }
+        if let Some(p) = inbox.pose.last() {
+            self.node.on_pose(p);
         }
         match inbox.imu.last() {
             Some(imu) => out.command.push(self.node.on_imu(imu)),

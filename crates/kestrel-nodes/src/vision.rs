@@ -55,7 +55,11 @@ impl PoseSource for VisionSim {
     fn on_truth(&mut self, truth: &PlantTruth) -> Option<PoseSample> {
         let tick = truth.header.stamp_ns / self.step_ns;
         let p = truth.position_m;
-        let reading = self.camera.sample(tick, &Vector3::new(p[0], p[1], p[2]))?;
+        let reading = self.camera.sample_pose(
+            tick,
+            &Vector3::new(p[0], p[1], p[2]),
+            &truth.quaternion_wxyz,
+        )?;
         if !reading.valid {
             self.dropouts += 1;
             return None;
@@ -71,10 +75,10 @@ impl PoseSource for VisionSim {
             },
             receive_ns: reading.publish_ns,
             position_m: [pos.x, pos.y, pos.z],
-            quaternion_wxyz: [1.0, 0.0, 0.0, 0.0],
+            quaternion_wxyz: reading.quaternion_wxyz.unwrap_or([1.0, 0.0, 0.0, 0.0]),
             position_std_m: self.noise_std_m,
             valid: pose_validity::VALID,
-            has_attitude: 0,
+            has_attitude: u32::from(reading.quaternion_wxyz.is_some()),
         })
     }
 }

@@ -301,3 +301,31 @@ fn attitude_node_uses_raw_samples_only_with_an_estimator() {
     assert_eq!(node.counters().rejected_imu, 1);
     assert_eq!(node.estimate().unwrap().quaternion_wxyz, q);
 }
+
+/// The mocap attitude (`[camera] attitude_noise_std_deg` → poses with `has_attitude`, used by
+/// the estimator with `estimator.attitude_weight`): the config/sitl_raw.toml flight (MEMS raw
+/// IMU) once without it and once with the camera also measuring the attitude (0.5° white noise
+/// per axis, the camera's 30 ms latency, weight 1). The pose attitude is an unbiased measurement
+/// of the tilt, which the thrusting accelerometer is not, so the steady estimation error
+/// (20–30 s) must shrink (measured 0.125° → 0.038°). |ξ(30 s)| does not shrink with it
+/// (3.6 cm → 3.9 cm, asserted only < 0.1 m): at 30 s the soft position law (kx = 0.1 /s²) has
+/// not finished settling, so the estimate is not what limits it.
+#[test]
+fn a_mocap_attitude_lowers_the_estimation_error_of_the_mems_flight() {
+    let base = config("sitl_raw.toml");
+    let (xi_a, _, _, settled_a) = flight_report(&base, "sitl_raw.toml without pose attitude");
+    let mut cfg = base.clone();
+    cfg.camera.attitude_noise_std_deg = Some(0.5);
+    cfg.estimator.as_mut().unwrap().attitude_weight = 1.0;
+    cfg.validate().unwrap();
+    let (xi_b, rms_b, max_b, settled_b) = flight_report(&cfg, "sitl_raw.toml with pose attitude");
+    assert!(
+        settled_b < 0.5 * settled_a,
+        "steady estimation error {settled_b} deg with the pose attitude vs {settled_a} deg without"
+    );
+    assert!(xi_b < 0.1, "|xi(30 s)| {xi_b} m with vs {xi_a} m without");
+    assert!(
+        rms_b < 0.5 && max_b < 1.0,
+        "rms {rms_b} deg, max {max_b} deg"
+    );
+}

@@ -72,6 +72,7 @@ fn bench_sensors(c: &mut Criterion) {
             position_noise_std_m: 0.02,
             dropout_probability: 0.1,
             seed: 2,
+            attitude_noise_std_rad: None,
         },
         1000.0,
     )

@@ -15,6 +15,9 @@ pub const LATENCY_MS: Bounds = bounds!(>= 0.0, <= 1000.0, "ms");
 
 /// Range of the position noise std per axis, m.
 pub const POSITION_NOISE_STD_M: Bounds = bounds!(>= 0.0, <= 1.0, "m");
+
+/// Allowed `camera.attitude_noise_std_rad` (≈ 0–11.5°), rad.
+pub const ATTITUDE_NOISE_STD_RAD: Bounds = bounds!(>= 0.0, <= 0.2, "rad");
 use crate::ring::{Pending, Ring, capacity_for, pop_visible};
 use crate::timing;
 
@@ -35,6 +38,13 @@ pub struct CameraParams {
     pub dropout_probability: f64,
     /// Seed of the noise generator (ChaCha8).
     pub seed: u64,
+    /// `Some(std)`: the camera also measures the attitude (a motion-capture
+    /// pose), perturbed by a body-frame rotation `exp(std · n)`, `n` three
+    /// standard normals drawn after the position's and the dropout's (so a
+    /// camera without attitude draws exactly what it always did), rad, in
+    /// [0, 0.2] ([`ATTITUDE_NOISE_STD_RAD`]). `None`: position only.
+    #[serde(default)]
+    pub attitude_noise_std_rad: Option<f64>,
 }
 
 impl CameraParams {
@@ -47,6 +57,7 @@ impl CameraParams {
             position_noise_std_m: 0.0,
             dropout_probability: 0.0,
             seed: 0,
+            attitude_noise_std_rad: None,
         }
     }
 
@@ -65,6 +76,9 @@ impl CameraParams {
         LATENCY_MS.check("camera.latency_ms", self.latency_ms)?;
         let latency = timing::latency_ticks("camera.latency_ms", self.latency_ms, step_ns)?;
         POSITION_NOISE_STD_M.check("camera.position_noise_std_m", self.position_noise_std_m)?;
+        if let Some(a) = self.attitude_noise_std_rad {
+            ATTITUDE_NOISE_STD_RAD.check("camera.attitude_noise_std_rad", a)?;
+        }
         let p = self.dropout_probability;
         if !(p.is_finite() && (0.0..1.0).contains(&p)) {
             return Err(invalid("camera.dropout_probability", p, "0 <= p < 1"));
@@ -86,6 +100,9 @@ pub struct CameraReading {
     /// reading at all. The field exists so that consumers and bus messages can carry
     /// "no fix" explicitly.
     pub valid: bool,
+    /// Measured attitude `[w, x, y, z]` (body → inertial), when the camera
+    /// measures it ([`CameraParams::attitude_noise_std_rad`]).
+    pub quaternion_wxyz: Option<[f64; 4]>,
 }
 
 /// The camera: sampled by tick index, latency queue of fixed capacity, seeded noise.
@@ -133,11 +150,35 @@ impl CameraModel {
     /// visible at `tick`, if any (zero latency: the fix captured in this same call). If ticks
     /// were skipped and several fixes are visible, the newest is returned. Never allocates.
     pub fn sample(&mut self, tick: u64, position_m: &Vector3<f64>) -> Option<CameraReading> {
+        self.sample_pose(tick, position_m, &[1.0, 0.0, 0.0, 0.0])
+    }
+
+    /// [`CameraModel::sample`] of a pose: the same position fix, plus the
+    /// attitude `quaternion_wxyz` (body → inertial) measured when
+    /// [`CameraParams::attitude_noise_std_rad`] is set.
+    pub fn sample_pose(
+        &mut self,
+        tick: u64,
+        position_m: &Vector3<f64>,
+        quaternion_wxyz: &[f64; 4],
+    ) -> Option<CameraReading> {
         if tick.is_multiple_of(self.period_ticks) {
             let x: f64 = StandardNormal.sample(&mut self.rng);
             let y: f64 = StandardNormal.sample(&mut self.rng);
             let z: f64 = StandardNormal.sample(&mut self.rng);
             let u: f64 = self.rng.random();
+            let attitude = self.params.attitude_noise_std_rad.map(|std| {
+                let n = Vector3::new(
+                    StandardNormal.sample(&mut self.rng),
+                    StandardNormal.sample(&mut self.rng),
+                    StandardNormal.sample(&mut self.rng),
+                );
+                let [w, x, y, z] = *quaternion_wxyz;
+                let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                    w, x, y, z,
+                )) * nalgebra::UnitQuaternion::from_scaled_axis(n * std);
+                [q.w, q.i, q.j, q.k]
+            });
             self.captured += 1;
             if u < self.params.dropout_probability {
                 self.dropped += 1;
@@ -151,6 +192,7 @@ impl CameraModel {
                         position_m: position_m
                             + Vector3::new(x, y, z) * self.params.position_noise_std_m,
                         valid: true,
+                        quaternion_wxyz: attitude,
                     },
                 });
             }

@@ -232,6 +232,7 @@ fn camera_fixes_appear_at_exact_ticks() {
                         publish_ns: tick * 1_000_000,
                         position_m: states[taken as usize].position_m,
                         valid: true,
+                        quaternion_wxyz: None,
                     }
                 );
             }
@@ -249,6 +250,7 @@ fn noisy_camera(seed: u64, dropout: f64) -> CameraModel {
         position_noise_std_m: 0.02,
         dropout_probability: dropout,
         seed,
+        attitude_noise_std_rad: None,
     })
 }
 
