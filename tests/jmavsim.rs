@@ -28,13 +28,18 @@ struct Jmavsim {
 
 impl Jmavsim {
     fn start(log: &Path) -> Self {
+        Self::start_paced(log, 20.0)
+    }
+
+    /// jMAVSim in lockstep with its pace capped at `speed` × real time.
+    fn start_paced(log: &Path, speed: f64) -> Self {
         let port = std::net::TcpListener::bind("127.0.0.1:0")
             .unwrap()
             .local_addr()
             .unwrap()
             .port();
         let o = Command::new(jmavsim_dir().join("run.sh"))
-            .args(["--lockstep", "--speed", "20", "--bg", "--log"])
+            .args(["--lockstep", "--speed", &speed.to_string(), "--bg", "--log"])
             .arg(log)
             .arg("--pidfile")
             .arg(log.with_extension("pid"))
@@ -288,7 +293,11 @@ fn mission_takeoff_two_waypoints_land_disarm_against_jmavsim() {
         return;
     }
     let tmp = tempfile::tempdir().unwrap();
-    let sim = Jmavsim::start(&tmp.path().join("jmavsim.log"));
+    // The ground station is a wall-clock peer (its holds count the telemetry's
+    // time_boot_ms and Python parses every message): cap the lockstep pace at
+    // 4× real time so a loaded host cannot leave it seconds behind a flight
+    // that ends before its next command (seen at 12× in a CI rehearsal).
+    let sim = Jmavsim::start_paced(&tmp.path().join("jmavsim.log"), 4.0);
     let duration = 150.0;
     let cfg = config(tmp.path(), sim.port, duration);
     let gcs_port = free_udp_port();

@@ -84,9 +84,17 @@ pub fn run<N: Node + ?Sized, O: Observer>(
     let mut prev_wake_ns = now_ns();
     let mut unsupervised = Unsupervised::default();
     obs.idle(now_ns());
+    // Period overruns: a step that began after its deadline had passed, or
+    // whole periods missed (the waiter's sleep always ends just after the
+    // deadline, which is not an overrun).
+    let mut period_overruns = 0u64;
+    let mut entered_late = false;
     loop {
         let outcome = match pacer.as_mut() {
-            Some(p) => waiter.sleep_until(p.next_deadline_ns()),
+            Some(p) => {
+                entered_late = now_ns() > p.next_deadline_ns();
+                waiter.sleep_until(p.next_deadline_ns())
+            }
             None => {
                 let deadline = (expected_ns + period_ns / 2).max(now_ns() + period_ns / 2);
                 if trigger_port == Some(Port::Imu) {
@@ -105,11 +113,13 @@ pub fn run<N: Node + ?Sized, O: Observer>(
             node.excuse_stall(a, b);
         }
         prev_wake_ns = wake_ns;
-        let mut overruns = 0;
         if let Some(p) = pacer.as_mut() {
-            p.wait_next(); // the deadline is reached: returns at once
-            overruns = p.overruns_total();
+            let tick = p.wait_next(); // the deadline is reached: returns at once
+            if entered_late || tick.missed > 0 {
+                period_overruns += 1;
+            }
         }
+        let overruns = period_overruns;
         inbox.clear();
         ports.fill(&decl, None, &mut inbox)?;
         inbox.periodic = true;
