@@ -95,6 +95,25 @@ fn config(dir: &Path, port: u16, duration_s: f64) -> std::path::PathBuf {
     p
 }
 
+/// The run folder's flight.mcap: truth, commands and events, in log order.
+fn flight_log(out: &Path) -> (Vec<PlantTruth>, Vec<ActuatorCommand>, Vec<LogEvent>) {
+    let msgs = kestrel_recorder::read_mcap(out.join("flight.mcap")).unwrap();
+    fn topic<T: kestrel_recorder::Recordable>(
+        msgs: &[(String, u64, serde_json::Value)],
+        name: &str,
+    ) -> Vec<T> {
+        msgs.iter()
+            .filter(|(t, _, _)| t == name)
+            .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
+            .collect()
+    }
+    (
+        topic(&msgs, "/plant_truth"),
+        topic(&msgs, "/actuator_command"),
+        topic(&msgs, "/event"),
+    )
+}
+
 fn angle_deg(a: [f64; 4], b: [f64; 4]) -> f64 {
     let d: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
     2.0 * d.abs().min(1.0).acos().to_degrees()
@@ -134,22 +153,7 @@ fn takeoff_and_hover_against_jmavsim_lockstep() {
     );
     assert!(stdout.contains("0 lost by the recorder"), "{stdout}");
 
-    let msgs = kestrel_recorder::read_mcap(out.join("flight.mcap")).unwrap();
-    let truth: Vec<PlantTruth> = msgs
-        .iter()
-        .filter(|(t, _, _)| t == "/plant_truth")
-        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
-        .collect();
-    let cmds: Vec<ActuatorCommand> = msgs
-        .iter()
-        .filter(|(t, _, _)| t == "/actuator_command")
-        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
-        .collect();
-    let events: Vec<LogEvent> = msgs
-        .iter()
-        .filter(|(t, _, _)| t == "/event")
-        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
-        .collect();
+    let (truth, cmds, events) = flight_log(&out);
     let failsafes: Vec<&LogEvent> = events
         .iter()
         .filter(|e| e.kind == "failsafe" || e.text.contains("io backend"))
@@ -337,22 +341,7 @@ fn mission_takeoff_two_waypoints_land_disarm_against_jmavsim() {
         .collect();
     assert_eq!(steps, ["reached A", "reached B, LAND", "disarmed"], "{ctx}");
 
-    let msgs = kestrel_recorder::read_mcap(out.join("flight.mcap")).unwrap();
-    let truth: Vec<PlantTruth> = msgs
-        .iter()
-        .filter(|(t, _, _)| t == "/plant_truth")
-        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
-        .collect();
-    let cmds: Vec<ActuatorCommand> = msgs
-        .iter()
-        .filter(|(t, _, _)| t == "/actuator_command")
-        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
-        .collect();
-    let events: Vec<LogEvent> = msgs
-        .iter()
-        .filter(|(t, _, _)| t == "/event")
-        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
-        .collect();
+    let (truth, cmds, events) = flight_log(&out);
     let bad: Vec<&LogEvent> = events
         .iter()
         .filter(|e| e.kind == "failsafe" || e.text.contains("io backend"))
