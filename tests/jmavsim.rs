@@ -300,7 +300,8 @@ fn mission_takeoff_two_waypoints_land_disarm_against_jmavsim() {
     // The ground station is a wall-clock peer (its holds count the telemetry's
     // time_boot_ms and Python parses every message): cap the lockstep pace at
     // 4× real time so a loaded host cannot leave it seconds behind a flight
-    // that ends before its next command (seen at 12× in a CI rehearsal).
+    // that ends before its next command (seen at 12× in a CI rehearsal), and
+    // the holds below are counted in flight time that the pace fixes.
     let sim = Jmavsim::start_paced(&tmp.path().join("jmavsim.log"), 4.0);
     let duration = 150.0;
     let cfg = config(tmp.path(), sim.port, duration);
@@ -314,6 +315,9 @@ fn mission_takeoff_two_waypoints_land_disarm_against_jmavsim() {
     let gcs = Command::new("python3")
         .arg(repo().join("tests/mavlink/mission.py"))
         .args(["--port", &gcs_port.to_string(), "--timeout", "150"])
+        // Hold each waypoint 6 s of the GCS's (wall) clock = 24 s of flight at
+        // the 4× pace: the paper's soft position law needs ~20 s to settle.
+        .args(["--hold-s", "6"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
