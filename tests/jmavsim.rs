@@ -28,18 +28,19 @@ struct Jmavsim {
 
 impl Jmavsim {
     fn start(log: &Path) -> Self {
-        Self::start_paced(log, 20.0)
+        Self::start_paced(log, Some(20.0))
     }
 
-    /// jMAVSim in lockstep with its pace capped at `speed` × real time.
-    fn start_paced(log: &Path, speed: f64) -> Self {
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
-        let o = Command::new(jmavsim_dir().join("run.sh"))
-            .args(["--lockstep", "--speed", &speed.to_string(), "--bg", "--log"])
+    /// jMAVSim in lockstep with its pace capped at `speed` × real time, or
+    /// free-running on wall time (`None`).
+    fn start_paced(log: &Path, speed: Option<f64>) -> Self {
+        let port = free_tcp_port();
+        let mut run = Command::new(jmavsim_dir().join("run.sh"));
+        if let Some(speed) = speed {
+            run.args(["--lockstep", "--speed", &speed.to_string()]);
+        }
+        let o = run
+            .args(["--bg", "--log"])
             .arg(log)
             .arg("--pidfile")
             .arg(log.with_extension("pid"))
@@ -75,6 +76,15 @@ impl Drop for Jmavsim {
         }
         self.signal("-KILL");
     }
+}
+
+/// A TCP port nobody listens on right now.
+fn free_tcp_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
 }
 
 /// config/jmavsim.toml pointed at `port`, with `duration_s`.
@@ -302,7 +312,7 @@ fn mission_takeoff_two_waypoints_land_disarm_against_jmavsim() {
     // 4× real time so a loaded host cannot leave it seconds behind a flight
     // that ends before its next command (seen at 12× in a CI rehearsal), and
     // the holds below are counted in flight time that the pace fixes.
-    let sim = Jmavsim::start_paced(&tmp.path().join("jmavsim.log"), 4.0);
+    let sim = Jmavsim::start_paced(&tmp.path().join("jmavsim.log"), Some(4.0));
     let duration = 150.0;
     let cfg = config(tmp.path(), sim.port, duration);
     let gcs_port = free_udp_port();
@@ -413,26 +423,7 @@ fn realtime_flight_against_free_running_jmavsim() {
         return;
     }
     let tmp = tempfile::tempdir().unwrap();
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let log = tmp.path().join("jmavsim.log");
-    let o = Command::new(jmavsim_dir().join("run.sh"))
-        .args(["--bg", "--log"])
-        .arg(&log)
-        .arg("--pidfile")
-        .arg(log.with_extension("pid"))
-        .arg(port.to_string())
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "jMAVSim did not start");
-    let sim = Jmavsim {
-        pid: String::from_utf8_lossy(&o.stdout).trim().parse().unwrap(),
-        port,
-    };
+    let sim = Jmavsim::start_paced(&tmp.path().join("jmavsim.log"), None);
     let cfg = config(tmp.path(), sim.port, 20.0);
     let text = std::fs::read_to_string(&cfg)
         .unwrap()
@@ -443,12 +434,7 @@ fn realtime_flight_against_free_running_jmavsim() {
     let o = fly(&cfg, &out, &instance("jmavsim_rt"), &[]);
     drop(sim);
     assert_ok(&o, "kestrel fly (realtime) against jMAVSim");
-    let msgs = kestrel_recorder::read_mcap(out.join("flight.mcap")).unwrap();
-    let truth: Vec<PlantTruth> = msgs
-        .iter()
-        .filter(|(t, _, _)| t == "/plant_truth")
-        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
-        .collect();
+    let (truth, _, _) = flight_log(&out);
     assert!(
         truth.len() > 4000,
         "{} truths in 20 s at 250 Hz",
@@ -472,11 +458,7 @@ fn fly_starts_and_stops_the_simulator_of_sim_command() {
         return;
     }
     let tmp = tempfile::tempdir().unwrap();
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
+    let port = free_tcp_port();
     let cfg = config(tmp.path(), port, 10.0);
     let out = tmp.path().join("run");
     let cmd = format!(
