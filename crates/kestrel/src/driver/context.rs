@@ -185,7 +185,7 @@ pub fn with_driver<R>(
         supervisor,
     };
     let mut obs = Both(
-        StatusObserver::new(status, decl.rate_port),
+        StatusObserver::new(status, decl.rate_port, cfg.stack.timing == Timing::Realtime),
         Both(
             bench.as_mut().map(|b| BenchObserver::new(b, decl.id)),
             SystemdObserver::new(notifier),

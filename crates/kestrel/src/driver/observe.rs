@@ -47,15 +47,21 @@ pub struct StatusObserver<'a> {
     rate_port: Port,
     /// The node counts its missed samples itself ([`NodeStatus::missed`]).
     missed_by_node: Option<u64>,
+    /// Measure the worst latency (realtime: wall-clock stamps). In lockstep
+    /// the stamps are stack time and `now` is wall time, so the difference
+    /// means nothing: not measured (reported 0).
+    latency: bool,
 }
 
 impl<'a> StatusObserver<'a> {
-    /// Report into `status`, counting the rate on `rate_port`.
-    pub fn new(status: &'a mut StatusReporter, rate_port: Port) -> Self {
+    /// Report into `status`, counting the rate on `rate_port`; the worst
+    /// latency only when `realtime` (in lockstep the stamps are stack time).
+    pub fn new(status: &'a mut StatusReporter, rate_port: Port, realtime: bool) -> Self {
         Self {
             status,
             rate_port,
             missed_by_node: None,
+            latency: realtime,
         }
     }
 }
@@ -76,6 +82,7 @@ impl Observer for StatusObserver<'_> {
         }
         match status.worst_latency_ns {
             Some(w) => st.worst_latency_ns = w,
+            None if !self.latency => {}
             None => {
                 for s in answered_stamp(self.rate_port, out) {
                     st.worst_latency_ns = st.worst_latency_ns.max(now.saturating_sub(s));
