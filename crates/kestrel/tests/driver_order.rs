@@ -240,6 +240,41 @@ impl Node for RecNode {
 struct Quiet;
 impl Observer for Quiet {}
 
+/// Observer that announces its node when the driver starts, as the
+/// processes' status observer does, then lingers `linger` before the driver
+/// goes on: a driver that creates a port after announcing itself misses the
+/// first tick's hand-over and hangs.
+/// It announces again every 20 ms while waiting (as the status observer
+/// publishes periodically), for an owner that subscribed late.
+struct Announce {
+    status: kestrel_bus::Publisher<ProcessStatus>,
+    process: u32,
+    linger: std::time::Duration,
+    next_ns: u64,
+}
+impl Announce {
+    fn announce(&mut self, now: u64) {
+        self.status
+            .publish(&ProcessStatus {
+                process: self.process,
+                ..ProcessStatus::default()
+            })
+            .unwrap();
+        self.next_ns = now + 20_000_000;
+    }
+}
+impl Observer for Announce {
+    fn started(&mut self, now: u64) {
+        self.announce(now);
+        std::thread::sleep(self.linger);
+    }
+    fn idle(&mut self, now: u64) {
+        if now >= self.next_ns {
+            self.announce(now);
+        }
+    }
+}
+
 fn expected_tick() -> Vec<(NodeId, Phase)> {
     TICK_ORDER.iter().map(|s| (s.node, s.phase)).collect()
 }
@@ -319,7 +354,7 @@ impl Stack {
 #[test]
 fn lockstep_driver_follows_the_tick_order() {
     let _g = serial();
-    let _d = deadline("lockstep_driver_follows_the_tick_order", 120);
+    let _d = deadline("lockstep_driver_follows_the_tick_order", 60);
     let mut cfg = cfg();
     cfg.stack.timing = kestrel_config::Timing::Lockstep;
     let n: u64 = 40;
@@ -333,12 +368,11 @@ fn lockstep_driver_follows_the_tick_order() {
     let log: Log = Arc::default();
     let stop = ShutdownFlag::new();
     let mut threads = Vec::new();
-    // Each node announces itself only once its ports exist, as the processes do.
-    let ready = Arc::new(std::sync::Barrier::new(4));
+    // Each node announces itself when its driver starts, as the processes do.
     let missing: Log = Arc::default();
     for decl in [d[1], d[2], d[3]] {
         let (stack, log, stop, cfg) = (stack.clone(), log.clone(), stop.clone(), cfg.clone());
-        let (ready, missing) = (ready.clone(), missing.clone());
+        let missing = missing.clone();
         threads.push(std::thread::spawn(move || {
             let bus = stack.bus(decl.id.name(), false);
             let mut node = RecNode {
@@ -354,14 +388,26 @@ fn lockstep_driver_follows_the_tick_order() {
                 },
             };
             let mut ports = BusPorts::open(&bus, &decl).unwrap();
-            ready.wait();
             let env = Env {
                 cfg: &cfg,
                 bus: &bus,
                 shutdown: &stop,
                 supervisor: &NO_SUPERVISOR,
             };
-            lockstep::run(&env, &mut node, &mut ports, &mut Quiet).unwrap();
+            // Guidance is slow to go on after announcing itself: vision's
+            // ack of tick 0 is out by then (the race that hung this test
+            // now and then when the ack subscriber came after the announcement).
+            let mut obs = Announce {
+                status: bus.publisher::<ProcessStatus>().unwrap(),
+                process: lockstep::process_id_of(decl.id),
+                linger: if decl.id == NodeId::Guidance {
+                    std::time::Duration::from_millis(300)
+                } else {
+                    std::time::Duration::ZERO
+                },
+                next_ns: 0,
+            };
+            lockstep::run(&env, &mut node, &mut ports, &mut obs).unwrap();
         }));
     }
     let bus = stack.bus("io", false);
@@ -374,28 +420,19 @@ fn lockstep_driver_follows_the_tick_order() {
         &cfg,
     );
     let mut ports = BusPorts::open(&bus, &io.decl()).unwrap();
-    // Announce the others and the launcher (the processes do it themselves).
+    // Announce the launcher (there is no recorder in this test).
     let announcer = std::thread::spawn({
         let stack = stack.clone();
         let stop = stop.clone();
-        let ready = ready.clone();
         move || {
-            ready.wait();
             let bus = stack.bus("announcer", false);
             let mut p = bus.publisher::<ProcessStatus>().unwrap();
             while !stop.is_set() {
-                for id in [
-                    process_id::VISION,
-                    process_id::GUIDANCE,
-                    process_id::ATTITUDE,
-                    process_id::LAUNCHER,
-                ] {
-                    p.publish(&ProcessStatus {
-                        process: id,
-                        ..ProcessStatus::default()
-                    })
-                    .unwrap();
-                }
+                p.publish(&ProcessStatus {
+                    process: process_id::LAUNCHER,
+                    ..ProcessStatus::default()
+                })
+                .unwrap();
                 std::thread::sleep(std::time::Duration::from_millis(20));
             }
         }

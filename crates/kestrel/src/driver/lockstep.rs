@@ -124,10 +124,21 @@ pub fn run<N: Node + ?Sized, O: Observer>(
     };
     let mut inbox = Box::<Mailbox>::default();
     let mut out = Box::<Mailbox>::default();
+    // Every port exists before the node announces itself (`obs.started`
+    // publishes its status, the owner starts tick 0 once all have): an ack
+    // subscriber made after it could miss the predecessor's ack of tick 0
+    // and wait for ever.
+    let mut ack_in = match Stage::marker(index) {
+        Marker::Ack(prev) => Some(
+            env.bus
+                .subscriber_on_with_buffer::<LockstepAck>(prev.name(), ACK_QUEUE)?,
+        ),
+        Marker::Owner | Marker::Truth => None,
+    };
     obs.started(now_ns());
-    match Stage::marker(index) {
-        Marker::Owner => bail!("the tick owner runs under `run_owner`"),
-        Marker::Truth => loop {
+    match (Stage::marker(index), ack_in.as_mut()) {
+        (Marker::Owner, _) => bail!("the tick owner runs under `run_owner`"),
+        (Marker::Truth, _) => loop {
             let Some(truth) = ports.truth_in() else {
                 bail!(
                     "{}: its marker is PlantTruth, which it does not read",
@@ -164,34 +175,32 @@ pub fn run<N: Node + ?Sized, O: Observer>(
             }
             obs.counters(ports.lost(Port::Truth), 0);
         },
-        Marker::Ack(prev) => {
-            let mut ack_in = env
-                .bus
-                .subscriber_on_with_buffer::<LockstepAck>(prev.name(), ACK_QUEUE)?;
-            loop {
-                if !poll_wait(&ack_in, env, obs)? {
-                    return Ok(());
-                }
-                while let Some(a) = ack_in.receive()? {
-                    inbox.clear();
-                    ports.fill(&decl, None, &mut inbox)?;
-                    step(
-                        node,
-                        &decl,
-                        stage.phase,
-                        a.tick,
-                        step_ns,
-                        &mut inbox,
-                        &mut out,
-                        ports,
-                        obs,
-                    )?;
-                    ack(&mut ack_out, decl.id, a.tick, step_ns)?;
-                    let trigger_lost = decl.inputs.last().map_or(0, |i| ports.lost(i.port));
-                    obs.counters(trigger_lost, 0);
-                }
-            }
+        (Marker::Ack(prev), None) => {
+            bail!("{}: no ack subscriber for {}", decl.id.name(), prev.name())
         }
+        (Marker::Ack(_), Some(ack_in)) => loop {
+            if !poll_wait(ack_in, env, obs)? {
+                return Ok(());
+            }
+            while let Some(a) = ack_in.receive()? {
+                inbox.clear();
+                ports.fill(&decl, None, &mut inbox)?;
+                step(
+                    node,
+                    &decl,
+                    stage.phase,
+                    a.tick,
+                    step_ns,
+                    &mut inbox,
+                    &mut out,
+                    ports,
+                    obs,
+                )?;
+                ack(&mut ack_out, decl.id, a.tick, step_ns)?;
+                let trigger_lost = decl.inputs.last().map_or(0, |i| ports.lost(i.port));
+                obs.counters(trigger_lost, 0);
+            }
+        },
     }
 }
 
