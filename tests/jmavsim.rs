@@ -105,23 +105,75 @@ fn config(dir: &Path, port: u16, duration_s: f64) -> std::path::PathBuf {
     p
 }
 
+fn topic<T: kestrel_recorder::Recordable>(
+    msgs: &[(String, u64, serde_json::Value)],
+    name: &str,
+) -> Vec<T> {
+    msgs.iter()
+        .filter(|(t, _, _)| t == name)
+        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
+        .collect()
+}
+
 /// The run folder's flight.mcap: truth, commands and events, in log order.
 fn flight_log(out: &Path) -> (Vec<PlantTruth>, Vec<ActuatorCommand>, Vec<LogEvent>) {
     let msgs = kestrel_recorder::read_mcap(out.join("flight.mcap")).unwrap();
-    fn topic<T: kestrel_recorder::Recordable>(
-        msgs: &[(String, u64, serde_json::Value)],
-        name: &str,
-    ) -> Vec<T> {
-        msgs.iter()
-            .filter(|(t, _, _)| t == name)
-            .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
-            .collect()
-    }
     (
         topic(&msgs, "/plant_truth"),
         topic(&msgs, "/actuator_command"),
         topic(&msgs, "/event"),
     )
+}
+
+/// jMAVSim's HIL_GPS as logged on `/gps`: about one fix per 52 ms of
+/// simulated time (the shared README), stamped on the step grid within the
+/// flight; once it has a 3D fix, its displacement (lat/lon/alt, flat earth)
+/// follows the simulator's own truth (HIL_STATE_QUATERNION) within 1 m
+/// (GPS noise + its 200 ms delay). Returns (fixes, 3D fixes, largest
+/// displacement seen, largest disagreement with the truth), m.
+fn check_gps(out: &Path, truth: &[PlantTruth], duration_s: f64) -> (usize, usize, f64, f64) {
+    let msgs = kestrel_recorder::read_mcap(out.join("flight.mcap")).unwrap();
+    let gps: Vec<kestrel_bus::msg::GpsFix> = topic(&msgs, "/gps");
+    let expected = duration_s / 0.052;
+    let n = gps.len() as f64;
+    assert!(
+        n > 0.8 * expected && n < 1.2 * expected,
+        "{n} GPS fixes logged, expected about {expected:.0}"
+    );
+    for g in &gps {
+        assert_eq!(g.header.stamp_ns % 4_000_000, 0, "{g:?}");
+        assert!(g.header.stamp_ns as f64 <= duration_s * 1e9, "{g:?}");
+    }
+    let fixed: Vec<_> = gps.iter().filter(|g| g.fix_type >= 3).collect();
+    assert!(
+        fixed.len() as f64 > 0.5 * n,
+        "{} 3D fixes of {n}",
+        fixed.len()
+    );
+    const R: f64 = 6_371_000.0;
+    let truth_at = |g: &kestrel_bus::msg::GpsFix| {
+        let k = (g.header.stamp_ns / 4_000_000) as usize;
+        truth[k.min(truth.len() - 1)].position_m
+    };
+    let (g0, t0) = (fixed[0], truth_at(fixed[0]));
+    let (mut moved, mut worst) = (0.0_f64, 0.0_f64);
+    for g in &fixed {
+        let north = (g.latitude_deg - g0.latitude_deg).to_radians() * R;
+        let east = (g.longitude_deg - g0.longitude_deg).to_radians()
+            * R
+            * g0.latitude_deg.to_radians().cos();
+        let down = -(g.altitude_msl_m - g0.altitude_msl_m);
+        let t = truth_at(g);
+        let d = [t[0] - t0[0], t[1] - t0[1], t[2] - t0[2]];
+        let e = ((north - d[0]).powi(2) + (east - d[1]).powi(2) + (down - d[2]).powi(2)).sqrt();
+        worst = worst.max(e);
+        moved = moved.max((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt());
+    }
+    assert!(
+        worst < 1.0,
+        "GPS displacement differs from the truth's by {worst} m"
+    );
+    (gps.len(), fixed.len(), moved, worst)
 }
 
 fn angle_deg(a: [f64; 4], b: [f64; 4]) -> f64 {
@@ -214,7 +266,11 @@ fn takeoff_and_hover_against_jmavsim_lockstep() {
         rms < 2.0,
         "estimator attitude error rms {rms}° (max {max_err}°)"
     );
+    let (gn, gf, _, gerr) = check_gps(&out, &truth, duration);
     let fe = fin.position_m;
+    eprintln!(
+        "jMAVSim hover: {gn} GPS fixes logged ({gf} 3D), displacement vs truth within {gerr:.3} m"
+    );
     eprintln!(
         "jMAVSim hover: final position ({:.3}, {:.3}, {:.3}) m, height error {ez:.3} m, horizontal max over the last 20 s {eh_max:.3} m; estimator attitude error rms {rms:.3}° max {max_err:.3}° over {n} commands; {duration} s simulated in {wall:.1} s wall ({:.1}x real time)",
         fe[0],
@@ -296,7 +352,9 @@ fn free_udp_port() -> u16 {
 /// once A is held, then MAV_CMD_NAV_LAND once B is held; Kestrel lands and
 /// disarms.
 ///
-/// Asserts: the GCS saw every step and the disarm; from jMAVSim's truth the
+/// Asserts: the GCS saw every step and the disarm; the final error at A and
+/// at B (the GCS moves on only after a hold within 0.1 m; where it saw the
+/// vehicle then) < 0.1 m; from jMAVSim's truth the
 /// vehicle passed within 0.1 m of A and of B, ended on the ground (|z| <
 /// 0.05 m), below B (horizontal error < 0.3 m — see the hover test for why
 /// not 0.1 m), disarmed; estimator attitude error vs truth rms < 2° while
@@ -313,7 +371,9 @@ fn mission_takeoff_two_waypoints_land_disarm_against_jmavsim() {
     // that ends before its next command (seen at 12× in a CI rehearsal), and
     // the holds below are counted in flight time that the pace fixes.
     let sim = Jmavsim::start_paced(&tmp.path().join("jmavsim.log"), Some(4.0));
-    let duration = 150.0;
+    // Holds within 0.1 m can take long against jMAVSim's unseeded wind
+    // (the paper's soft kx, no integral action): room for both and the LAND.
+    let duration = 210.0;
     let cfg = config(tmp.path(), sim.port, duration);
     let gcs_port = free_udp_port();
     let tel_port = free_udp_port();
@@ -324,10 +384,13 @@ fn mission_takeoff_two_waypoints_land_disarm_against_jmavsim() {
     std::fs::write(&cfg, text).unwrap();
     let gcs = Command::new("python3")
         .arg(repo().join("tests/mavlink/mission.py"))
-        .args(["--port", &gcs_port.to_string(), "--timeout", "150"])
-        // Hold each waypoint 6 s of the GCS's (wall) clock = 24 s of flight at
+        .args(["--port", &gcs_port.to_string(), "--timeout", "200"])
+        // Hold each waypoint 4 s of the GCS's (wall) clock = 16 s of flight at
         // the 4× pace: the paper's soft position law needs ~20 s to settle.
-        .args(["--hold-s", "6"])
+        .args(["--hold-s", "4"])
+        // It moves on only after the vehicle held within 0.1 m of the
+        // waypoint for the whole hold: the final error bound.
+        .args(["--tol", "0.1"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -354,6 +417,12 @@ fn mission_takeoff_two_waypoints_land_disarm_against_jmavsim() {
         .map(|s| s["what"].as_str().unwrap())
         .collect();
     assert_eq!(steps, ["reached A", "reached B, LAND", "disarmed"], "{ctx}");
+    // The final error at each waypoint: where the GCS (pymavlink, reading
+    // LOCAL_POSITION_NED) saw the vehicle when it moved on.
+    let seen_at = |i: usize| -> [f64; 3] {
+        let p = report["steps"][i]["p"].as_array().unwrap();
+        [0, 1, 2].map(|j| p[j].as_f64().unwrap())
+    };
 
     let (truth, cmds, events) = flight_log(&out);
     let bad: Vec<&LogEvent> = events
@@ -385,6 +454,9 @@ fn mission_takeoff_two_waypoints_land_disarm_against_jmavsim() {
         .fold(f64::INFINITY, f64::min);
     assert!(da < 0.1, "closest approach to A {da} m");
     assert!(db < 0.1, "closest approach to B {db} m");
+    let (fa, fb) = (dist(seen_at(0), a), dist(seen_at(1), b));
+    assert!(fa < 0.1, "final error at A {fa} m{ctx}");
+    assert!(fb < 0.1, "final error at B {fb} m{ctx}");
     let fin = truth.last().unwrap();
     let p = fin.position_m;
     assert_eq!(fin.ground_contact, 1, "not on the ground at the end: {p:?}");
@@ -406,8 +478,13 @@ fn mission_takeoff_two_waypoints_land_disarm_against_jmavsim() {
     assert!(n > 1000, "{n} airborne commands");
     let rms = (sq / n as f64).sqrt();
     assert!(rms < 2.0, "estimator attitude error rms {rms}°");
+    let (gn, gf, moved, gerr) = check_gps(&out, &truth, duration);
+    assert!(moved > 2.0, "the GPS check saw only {moved} m of motion");
     eprintln!(
-        "jMAVSim mission: closest to A {da:.3} m, to B {db:.3} m; landed at ({:.3}, {:.3}, {:.3}) m, {eh:.3} m from below B; estimator rms {rms:.3}°; GCS {gcs_out}; {duration} s simulated in {wall:.1} s wall",
+        "jMAVSim mission: {gn} GPS fixes logged ({gf} 3D), {moved:.2} m flown, GPS vs truth within {gerr:.3} m"
+    );
+    eprintln!(
+        "jMAVSim mission: closest to A {da:.3} m, to B {db:.3} m; final error at A {fa:.3} m, at B {fb:.3} m; landed at ({:.3}, {:.3}, {:.3}) m, {eh:.3} m from below B; estimator rms {rms:.3}°; GCS {gcs_out}; {duration} s simulated in {wall:.1} s wall",
         p[0], p[1], p[2]
     );
 }

@@ -278,6 +278,52 @@ pub struct PositionSetpoint {
     pub yaw_rad: f64,
 }
 
+/// `GpsFix::fix_type` values (MAVLink's GPS_FIX_TYPE).
+pub mod gps_fix_type {
+    /// No GPS connected.
+    pub const NO_GPS: u32 = 0;
+    /// No position information.
+    pub const NO_FIX: u32 = 1;
+    /// 2D position.
+    pub const FIX_2D: u32 = 2;
+    /// 3D position.
+    pub const FIX_3D: u32 = 3;
+}
+
+/// A GNSS fix as the io backend received it (e.g. a simulator's HIL_GPS),
+/// io → flight log. Kestrel's controller does not use it (the pose source
+/// gives position); it is logged for analysis and for comparing a
+/// simulator's GPS with its ground truth. An unknown value is NaN.
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("kestrel::GpsFix@v1")]
+pub struct GpsFix {
+    /// `stamp_ns`: stack time of the tick at which io sensed the fix;
+    /// `source_stamp_ns`: the source's own time of the fix (HIL_GPS
+    /// `time_usec` × 1000), ns; `source_seq`: fixes received so far.
+    pub header: Header,
+    /// Latitude (WGS84), degrees.
+    pub latitude_deg: f64,
+    /// Longitude (WGS84), degrees.
+    pub longitude_deg: f64,
+    /// Altitude above mean sea level, m.
+    pub altitude_msl_m: f64,
+    /// Velocity north, east, down, m/s.
+    pub velocity_ned_mps: [f64; 3],
+    /// Ground speed, m/s.
+    pub ground_speed_mps: f64,
+    /// Course over ground, degrees from north (NaN: unknown).
+    pub course_deg: f64,
+    /// Horizontal dilution of position (unitless; NaN: unknown).
+    pub hdop: f64,
+    /// Vertical dilution of position (unitless; NaN: unknown).
+    pub vdop: f64,
+    /// [`gps_fix_type`] value.
+    pub fix_type: u32,
+    /// Satellites visible (255: unknown).
+    pub satellites_visible: u32,
+}
+
 /// Rejected inputs of one process by reason (guidance → launcher/recorder),
 /// published once when the process exits (topic history 1, so a recorder
 /// that drains later still gets it). Counts since the process started.

@@ -2,8 +2,8 @@
 //! iceoryx2 type name and quality of service, so every process agrees.
 
 use crate::msg::{
-    ActuatorCommand, AttitudeSetpoint, Header, ImuSample, LockstepAck, PlantTruth, PoseSample,
-    PositionSetpoint, ProcessStatus, RejectCounts,
+    ActuatorCommand, AttitudeSetpoint, GpsFix, Header, ImuSample, LockstepAck, PlantTruth,
+    PoseSample, PositionSetpoint, ProcessStatus, RejectCounts,
 };
 use core::fmt::Debug;
 use iceoryx2::prelude::ZeroCopySend;
@@ -163,6 +163,19 @@ topic!(
 );
 
 topic!(
+    GpsFix,
+    "gps",
+    "kestrel::GpsFix@v1",
+    Qos {
+        default_buffer: 8,
+        max_buffer: SLOW_MAX_BUFFER,
+        history: 0,
+        max_publishers: 1,
+        max_subscribers: MAX_SUBSCRIBERS,
+    }
+);
+
+topic!(
     RejectCounts,
     "reject_counts",
     "kestrel::RejectCounts@v1",
@@ -218,6 +231,7 @@ mod tests {
         check::<ProcessStatus>();
         check::<LockstepAck>();
         check::<RejectCounts>();
+        check::<GpsFix>();
     }
 
     #[test]
@@ -232,6 +246,7 @@ mod tests {
             ProcessStatus::NAME,
             LockstepAck::NAME,
             RejectCounts::NAME,
+            GpsFix::NAME,
         ];
         names.sort_unstable();
         let n = names.len();

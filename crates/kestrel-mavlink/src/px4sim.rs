@@ -30,12 +30,12 @@ use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::time::{Duration, Instant};
 
-use kestrel_bus::msg::{ActuatorCommand, Header, ImuSample, PlantTruth, imu_fields};
+use kestrel_bus::msg::{ActuatorCommand, GpsFix, Header, ImuSample, PlantTruth, imu_fields};
 use kestrel_config::{Px4SimSection, RotorCurve, TcpRole};
 use kestrel_nodes::{BackendFault, BackendFaultKind, IoBackend, IoClock};
 use mavlink::MavlinkVersion;
 use mavlink::dialects::common::{
-    COMMAND_LONG_DATA, HEARTBEAT_DATA, HIL_ACTUATOR_CONTROLS_DATA, HIL_SENSOR_DATA,
+    COMMAND_LONG_DATA, HEARTBEAT_DATA, HIL_ACTUATOR_CONTROLS_DATA, HIL_GPS_DATA, HIL_SENSOR_DATA,
     HIL_STATE_QUATERNION_DATA, HilActuatorControlsFlags, HilSensorUpdatedFlags, MavAutopilot,
     MavCmd, MavMessage, MavModeFlag, MavState, MavType,
 };
@@ -46,6 +46,8 @@ use crate::wire::{Reject, encode_frame, frame_len, parse_frame};
 pub const ID_HIL_SENSOR: u32 = 107;
 /// HIL_STATE_QUATERNION message id.
 pub const ID_HIL_STATE_QUATERNION: u32 = 115;
+/// HIL_GPS message id.
+pub const ID_HIL_GPS: u32 = 113;
 const ID_HEARTBEAT: u32 = 0;
 /// In realtime, a jump of `time_usec` longer than this is reported as a
 /// [`BackendFaultKind::SensorGap`] (shorter ones are a free-running
@@ -142,6 +144,9 @@ pub struct Px4SimCodec {
     truth: PlantTruth,
     truth_us: Option<u64>,
     origin_latlon: Option<(i32, i32)>,
+    /// The newest HIL_GPS not yet sensed, and HIL_GPS messages so far.
+    pending_gps: Option<GpsFix>,
+    gps_fixes: u64,
     /// The first step after [`Px4SimCodec::restart_time`]: a free-running
     /// simulator may still complete a step of its own there (no gap fault).
     transition: bool,
@@ -179,6 +184,8 @@ impl Px4SimCodec {
             truth: PlantTruth::default(),
             truth_us: None,
             origin_latlon: None,
+            pending_gps: None,
+            gps_fixes: 0,
             transition: false,
             follow_world_time: false,
         }
@@ -368,6 +375,48 @@ impl Px4SimCodec {
         self.truth_us = Some(d.time_usec);
     }
 
+    /// Take one HIL_GPS as the fix to log at the next sensing: degrees from
+    /// degE7, m from mm, m/s from cm/s, HDOP/VDOP and course from their
+    /// ×100 integers; a field at its "unknown" value (`UINT16_MAX`) is NaN.
+    pub fn on_gps(&mut self, d: &HIL_GPS_DATA) {
+        let or_nan = |v: u16| {
+            if v == u16::MAX {
+                f64::NAN
+            } else {
+                f64::from(v) * 0.01
+            }
+        };
+        self.gps_fixes += 1;
+        self.pending_gps = Some(GpsFix {
+            header: Header {
+                stamp_ns: self.time_ns(),
+                seq: self.gps_fixes,
+                source_stamp_ns: d.time_usec.saturating_mul(1000),
+                source_seq: self.gps_fixes,
+            },
+            latitude_deg: f64::from(d.lat) * 1e-7,
+            longitude_deg: f64::from(d.lon) * 1e-7,
+            altitude_msl_m: f64::from(d.alt) * 1e-3,
+            velocity_ned_mps: [d.vn, d.ve, d.vd].map(|v| f64::from(v) * 0.01),
+            ground_speed_mps: or_nan(d.vel),
+            course_deg: or_nan(d.cog),
+            hdop: or_nan(d.eph),
+            vdop: or_nan(d.epv),
+            fix_type: u32::from(d.fix_type),
+            satellites_visible: u32::from(d.satellites_visible),
+        });
+    }
+
+    /// The GPS fix received since the last call (the newest one), if any.
+    pub fn take_gps(&mut self) -> Option<GpsFix> {
+        self.pending_gps.take()
+    }
+
+    /// HIL_GPS messages received so far.
+    pub fn gps_fixes(&self) -> u64 {
+        self.gps_fixes
+    }
+
     /// The truth of the current tick (stamped with its stack time) and the
     /// pending IMU sample (taken: each sample is sensed once).
     pub fn sense(&mut self, cmd: &ActuatorCommand) -> (PlantTruth, Option<ImuSample>) {
@@ -550,7 +599,10 @@ impl FrameReader {
 }
 
 fn supported(id: u32) -> bool {
-    matches!(id, ID_HIL_SENSOR | ID_HIL_STATE_QUATERNION | ID_HEARTBEAT)
+    matches!(
+        id,
+        ID_HIL_SENSOR | ID_HIL_STATE_QUATERNION | ID_HIL_GPS | ID_HEARTBEAT
+    )
 }
 
 /// The io backend over a TCP connection to the simulator.
@@ -877,6 +929,7 @@ impl Px4SimBackend {
                         }
                     },
                     MavMessage::HIL_STATE_QUATERNION(d) => self.codec.on_truth(&d),
+                    MavMessage::HIL_GPS(d) => self.codec.on_gps(&d),
                     _ => {}
                 }
                 continue;
@@ -981,6 +1034,10 @@ impl IoBackend for Px4SimBackend {
         IoClock::External
     }
 
+    fn gps(&mut self) -> Option<GpsFix> {
+        self.codec.take_gps()
+    }
+
     fn fault(&mut self) -> Option<BackendFault> {
         if self.fault_len == 0 {
             return None;
@@ -1048,6 +1105,47 @@ mod tests {
         let (t, s) = c.sense(&ActuatorCommand::default());
         assert_eq!(s.unwrap().header.stamp_ns, 4_000_000);
         assert_eq!(t.header.stamp_ns, 4_000_000);
+    }
+
+    #[test]
+    fn hil_gps_becomes_one_fix_in_si_units_with_unknowns_as_nan() {
+        let mut c = Px4SimCodec::new(&cfg(), 4_000_000, 0.0);
+        assert!(c.take_gps().is_none());
+        c.on_sensor(&sensor(1_000_000));
+        c.on_sensor(&sensor(1_004_000));
+        // jMAVSim's home (Zurich), 488 m MSL, moving north-east and up.
+        c.on_gps(&HIL_GPS_DATA {
+            time_usec: 1_002_000,
+            lat: 473_977_420,
+            lon: 85_455_940,
+            alt: 488_123,
+            eph: 30,
+            epv: u16::MAX,
+            vel: 141,
+            vn: 100,
+            ve: 100,
+            vd: -50,
+            cog: u16::MAX,
+            fix_type: 3,
+            satellites_visible: 10,
+        });
+        let f = c.take_gps().unwrap();
+        assert_eq!(
+            f.header.stamp_ns, 4_000_000,
+            "the stack time it was sensed at"
+        );
+        assert_eq!(f.header.source_stamp_ns, 1_002_000_000);
+        assert!((f.latitude_deg - 47.397742).abs() < 1e-9);
+        assert!((f.longitude_deg - 8.545594).abs() < 1e-9);
+        assert!((f.altitude_msl_m - 488.123).abs() < 1e-9);
+        assert_eq!(f.velocity_ned_mps, [1.0, 1.0, -0.5]);
+        assert!((f.ground_speed_mps - 1.41).abs() < 1e-12);
+        assert!((f.hdop - 0.3).abs() < 1e-12);
+        assert!(f.vdop.is_nan() && f.course_deg.is_nan());
+        assert_eq!((f.fix_type, f.satellites_visible), (3, 10));
+        // Taken once.
+        assert!(c.take_gps().is_none());
+        assert_eq!(c.gps_fixes(), 1);
     }
 
     #[test]

@@ -342,6 +342,7 @@ impl<N: Node> Node for LoseOutput<N> {
                 Port::PositionApplied => out.position_applied.clear(),
                 Port::LandRequest => out.land_request.clear(),
                 Port::Status => out.status.clear(),
+                Port::Gps => out.gps.clear(),
             }
         }
     }

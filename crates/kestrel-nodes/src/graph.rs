@@ -20,7 +20,7 @@
 
 use crate::failsafe::TimedEvent;
 use kestrel_bus::msg::{
-    ActuatorCommand, AttitudeSetpoint, ImuSample, PlantTruth, PoseSample, PositionSetpoint,
+    ActuatorCommand, AttitudeSetpoint, GpsFix, ImuSample, PlantTruth, PoseSample, PositionSetpoint,
     ProcessStatus,
 };
 
@@ -47,6 +47,8 @@ pub enum Port {
     /// `ProcessStatus` of every process (read by telemetry; each process
     /// publishes its own through its status reporter, not as a node output).
     Status,
+    /// `GpsFix` (io, when its backend has a GNSS source; logged, read by no node).
+    Gps,
 }
 
 /// How many samples of an input a step needs.
@@ -370,6 +372,8 @@ pub struct Mailbox {
     pub land_request: Batch<PositionSetpoint, REQUEST_CAPACITY>,
     /// `ProcessStatus` of the processes.
     pub status: Batch<ProcessStatus, STATUS_CAPACITY>,
+    /// `GpsFix`es.
+    pub gps: Batch<GpsFix, REQUEST_CAPACITY>,
     /// This step falls on the node's period ([`NodeDecl::period_ticks`];
     /// realtime: every wake). Guidance runs its fixed-rate law and its
     /// vision-loss check only on periodic steps.
@@ -388,6 +392,7 @@ impl Mailbox {
         self.position_applied.clear();
         self.land_request.clear();
         self.status.clear();
+        self.gps.clear();
         self.periodic = false;
     }
 
@@ -403,6 +408,7 @@ impl Mailbox {
             Port::PositionApplied => self.position_applied.len(),
             Port::LandRequest => self.land_request.len(),
             Port::Status => self.status.len(),
+            Port::Gps => self.gps.len(),
         }
     }
 
@@ -427,6 +433,7 @@ impl Mailbox {
                 .land_request
                 .extend_from(from.land_request.as_slice(), need),
             Port::Status => self.status.extend_from(from.status.as_slice(), need),
+            Port::Gps => self.gps.extend_from(from.gps.as_slice(), need),
         }
     }
 }

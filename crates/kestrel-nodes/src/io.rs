@@ -108,6 +108,12 @@ pub trait IoBackend {
     fn clock(&self) -> IoClock {
         IoClock::Driver
     }
+    /// The GNSS fix that arrived since the last call, if any (e.g. a
+    /// simulator's HIL_GPS); io publishes it at sensing for the flight log.
+    /// Default: the backend has no GNSS source.
+    fn gps(&mut self) -> Option<kestrel_bus::msg::GpsFix> {
+        None
+    }
     /// The next fault since the last call (a backend queues them without
     /// allocating). Default: never.
     fn fault(&mut self) -> Option<BackendFault> {

@@ -76,7 +76,7 @@ impl<B: IoBackend> Node for IoTask<B> {
         NodeDecl {
             id: NodeId::Io,
             inputs: IO_INPUTS,
-            outputs: &[Port::Imu, Port::Truth],
+            outputs: &[Port::Imu, Port::Truth, Port::Gps],
             trigger: Trigger::PlantTick,
             period_ticks: 1,
             period_ns: self.step_ns,
@@ -92,6 +92,10 @@ impl<B: IoBackend> Node for IoTask<B> {
                     out.imu.push(s);
                 }
                 out.truth.push(truth);
+                if let Some(mut fix) = self.backend.gps() {
+                    fix.header.stamp_ns = t_ns;
+                    out.gps.push(fix);
+                }
                 while let Some(fault) = self.backend.fault() {
                     self.backend_events
                         .push(t_ns, crate::failsafe::FailsafeEvent::Backend(fault));

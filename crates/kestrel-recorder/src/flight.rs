@@ -16,7 +16,7 @@
 
 use crate::{FlightRecorder, LogEvent, RecorderStats};
 use kestrel_bus::msg::{
-    ActuatorCommand, AttitudeSetpoint, ImuSample, LockstepAck, PlantTruth, PoseSample,
+    ActuatorCommand, AttitudeSetpoint, GpsFix, ImuSample, LockstepAck, PlantTruth, PoseSample,
     PositionSetpoint, ProcessStatus,
 };
 use std::fs::File;
@@ -46,6 +46,8 @@ pub enum Logged {
     Ack(LockstepAck),
     /// `/event`.
     Event(LogEvent),
+    /// `/gps`.
+    Gps(GpsFix),
 }
 
 impl Logged {
@@ -61,6 +63,7 @@ impl Logged {
             Logged::Status(x) => x.header.stamp_ns,
             Logged::Ack(x) => x.header.stamp_ns,
             Logged::Event(x) => x.stamp_ns,
+            Logged::Gps(x) => x.header.stamp_ns,
         }
     }
 
@@ -75,6 +78,7 @@ impl Logged {
             Logged::Status(x) => w.record(x.as_ref()),
             Logged::Ack(x) => w.record(x),
             Logged::Event(x) => w.record_event(x),
+            Logged::Gps(x) => w.record(x),
         }
     }
 }

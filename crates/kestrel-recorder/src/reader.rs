@@ -189,6 +189,7 @@ fn proto_to_json(t: Topic, data: &[u8], out: &mut Vec<u8>) -> Result<(), ProtoEr
         Topic::Status => conv::<ProcessStatus>(data, out),
         Topic::LockstepAck => conv::<LockstepAck>(data, out),
         Topic::Event => conv::<crate::LogEvent>(data, out),
+        Topic::Gps => conv::<GpsFix>(data, out),
     }
 }
 

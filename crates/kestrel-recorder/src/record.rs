@@ -6,8 +6,8 @@
 //! so the log can never silently drop a field.
 
 use kestrel_bus::msg::{
-    ActuatorCommand, AttitudeSetpoint, Header, ImuSample, LockstepAck, PlantTruth, PoseSample,
-    PositionSetpoint, ProcessStatus, STATUS_TEXT_LEN,
+    ActuatorCommand, AttitudeSetpoint, GpsFix, Header, ImuSample, LockstepAck, PlantTruth,
+    PoseSample, PositionSetpoint, ProcessStatus, STATUS_TEXT_LEN,
 };
 use prost_types::DescriptorProto;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
@@ -35,11 +35,13 @@ pub enum Topic {
     LockstepAck,
     /// `/event`: [`LogEvent`] (log lines and failsafe events, with a level).
     Event,
+    /// `/gps`: [`GpsFix`] (io's GNSS source, e.g. a simulator's HIL_GPS).
+    Gps,
 }
 
 impl Topic {
     /// Every topic, in channel order.
-    pub const ALL: [Topic; 9] = [
+    pub const ALL: [Topic; 10] = [
         Topic::Imu,
         Topic::Pose,
         Topic::AttitudeSetpoint,
@@ -49,6 +51,7 @@ impl Topic {
         Topic::Status,
         Topic::LockstepAck,
         Topic::Event,
+        Topic::Gps,
     ];
 
     /// MCAP topic name, e.g. `"/imu"`.
@@ -63,6 +66,7 @@ impl Topic {
             Topic::Status => "/status",
             Topic::LockstepAck => "/lockstep_ack",
             Topic::Event => "/event",
+            Topic::Gps => "/gps",
         }
     }
 
@@ -78,6 +82,7 @@ impl Topic {
             Topic::Status => "kestrel.ProcessStatus",
             Topic::LockstepAck => "kestrel.LockstepAck",
             Topic::Event => "kestrel.LogEvent",
+            Topic::Gps => "kestrel.GpsFix",
         }
     }
 
@@ -315,6 +320,25 @@ message_table!(LockstepAck, "kestrel.LockstepAck", remote("LockstepAck", Lockste
     reserved: u32 = 4,
 );
 
+message_table!(GpsFix, "kestrel.GpsFix", remote("GpsFix", GpsFixDef);
+    #[serde(with = "HeaderDef")]
+    header: Header = 1,
+    latitude_deg: f64 = 2,
+    longitude_deg: f64 = 3,
+    altitude_msl_m: f64 = 4,
+    velocity_ned_mps: [f64; 3] = 5,
+    #[serde(with = "nan_as_null")]
+    ground_speed_mps: f64 = 6,
+    #[serde(with = "nan_as_null")]
+    course_deg: f64 = 7,
+    #[serde(with = "nan_as_null")]
+    hdop: f64 = 8,
+    #[serde(with = "nan_as_null")]
+    vdop: f64 = 9,
+    fix_type: u32 = 10,
+    satellites_visible: u32 = 11,
+);
+
 message_table!(LogEvent, "kestrel.LogEvent";
     stamp_ns: u64 = 1,
     level: EventLevel = 2,
@@ -322,6 +346,24 @@ message_table!(LogEvent, "kestrel.LogEvent";
     kind: String = 4,
     text: String = 5,
 );
+
+/// An `f64` that may be NaN ("unknown") as JSON: NaN is written as `null`
+/// (JSON has no NaN) and `null` reads back as NaN.
+mod nan_as_null {
+    use super::*;
+
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if v.is_nan() {
+            s.serialize_none()
+        } else {
+            s.serialize_f64(*v)
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
+}
 
 /// `ProcessStatus::last_error` as a JSON string: the bytes up to the first
 /// NUL (at most [`STATUS_TEXT_LEN`]), lossily decoded as UTF-8; read back as
@@ -437,6 +479,12 @@ recordable!(
     LockstepAck,
     LockstepAckDef,
     Topic::LockstepAck,
+    publish = |m| m.header.stamp_ns
+);
+recordable!(
+    GpsFix,
+    GpsFixDef,
+    Topic::Gps,
     publish = |m| m.header.stamp_ns
 );
 

@@ -35,6 +35,7 @@ pub fn file_descriptor_set() -> FileDescriptorSet {
         ProcessStatus::descriptor(),
         LockstepAck::descriptor(),
         crate::LogEvent::descriptor(),
+        GpsFix::descriptor(),
     ];
     let level = EnumDescriptorProto {
         name: Some("EventLevel".into()),

@@ -394,6 +394,7 @@ fn schema_for(topic: Topic) -> serde_json::Result<Vec<u8>> {
         Topic::Status => json_schema::<ProcessStatus>(),
         Topic::LockstepAck => json_schema::<LockstepAck>(),
         Topic::Event => json_schema::<crate::LogEvent>(),
+        Topic::Gps => json_schema::<GpsFix>(),
     }?;
     serde_json::to_vec(&v)
 }

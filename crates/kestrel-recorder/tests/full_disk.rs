@@ -55,6 +55,7 @@ fn record_set(r: &mut FlightRecorder, m: &AllMessages) -> Vec<u64> {
         r.record(&m.status),
         r.record(&m.ack),
         r.record_event(&m.event),
+        r.record(&m.gps),
     ];
     results
         .into_iter()
@@ -79,9 +80,9 @@ const fn libc_enospc() -> i32 {
 
 /// Messages read back must be whole sets `set(k)` with increasing `k`.
 fn check_sets(messages: &[LoggedMessage]) -> Vec<u64> {
-    assert_eq!(messages.len() % 9, 0);
+    assert_eq!(messages.len() % SET, 0);
     let mut ks = Vec::new();
-    for group in messages.chunks(9) {
+    for group in messages.chunks(SET) {
         let imu: ImuSample = decode(&group[0].value).unwrap();
         let k = imu.header.seq - 1;
         let m = set(k);
@@ -135,7 +136,7 @@ fn full_disk_is_a_counted_error_and_the_file_stays_valid() {
         &path,
         RecorderOptions {
             flush_interval_ns: u64::MAX,
-            flush_every_messages: 45,
+            flush_every_messages: 5 * SET as u64, // whole sets per chunk
             ..RecorderOptions::default()
         },
     )
@@ -195,7 +196,7 @@ fn full_disk_is_a_counted_error_and_the_file_stays_valid() {
     assert_eq!(*ks.last().unwrap(), k_free + 49);
     assert!(ks.contains(&0));
     assert!(
-        ks.len() as u64 * 9 < s.total_messages,
+        ((ks.len() * SET) as u64) < s.total_messages,
         "a gap where the disk was full"
     );
     if let Some(n) = python_count(&path) {

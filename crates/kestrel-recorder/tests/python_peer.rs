@@ -69,10 +69,10 @@ fn python_read(script: &Path, file: &Path) -> Read {
 }
 
 /// Message `i` of a run that wrote `set(0), set(1), ...` with `record_all`
-/// (9 messages per set, in `Topic::ALL` order): assert it is exactly that.
+/// (`SET` messages per set, in `Topic::ALL` order): assert it is exactly that.
 fn assert_nth(i: usize, got: &serde_json::Value, encoding: Encoding) {
-    let k = (i / 9) as u64;
-    let t = Topic::ALL[i % 9];
+    let k = (i / SET) as u64;
+    let t = Topic::ALL[i % SET];
     let m = set(k);
     assert_eq!(got["topic"], t.name(), "message {i}");
     assert_eq!(got["schema"], t.schema_name(), "message {i}");
@@ -111,16 +111,16 @@ fn python_mcap_decodes_every_field_of_every_channel() {
             record_all(&mut r, &set(k));
         }
         let stats = r.finish().unwrap();
-        assert_eq!(stats.total_messages, 540);
+        assert_eq!(stats.total_messages, 60 * SET as u64);
         let got = python_read(&script, &path);
         assert!(got.ok, "{encoding:?}/{compression:?}: {}", got.stderr);
-        assert_eq!(got.messages.len(), 540, "{encoding:?}/{compression:?}");
-        let mut per_topic = [0usize; 9];
+        assert_eq!(got.messages.len(), 60 * SET, "{encoding:?}/{compression:?}");
+        let mut per_topic = [0usize; SET];
         for (i, m) in got.messages.iter().enumerate() {
             assert_nth(i, m, encoding);
-            per_topic[i % 9] += 1;
+            per_topic[i % SET] += 1;
         }
-        assert_eq!(per_topic, [60; 9]);
+        assert_eq!(per_topic, [60; SET]);
     }
 }
 
@@ -294,11 +294,11 @@ fn python_reads_files_cut_at_random_bytes_after_recover() {
                 n >= min,
                 "cut at {cut}: read {n}, {min} were flushed before it"
             );
-            assert!(n <= 360);
+            assert!(n <= 40 * SET as u64);
             assert_eq!(rep.messages, n);
             if case == 0 {
                 assert!(rep.was_valid);
-                assert_eq!(n, 360);
+                assert_eq!(n, 40 * SET as u64);
             }
             for (i, m) in got.messages.iter().enumerate() {
                 assert_nth(i, m, encoding);

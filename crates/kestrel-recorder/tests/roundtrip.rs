@@ -9,9 +9,9 @@ use kestrel_recorder::*;
 use proptest::prelude::*;
 use std::path::Path;
 
-/// Check that `got` (9 consecutive logged messages) equals `m`, field by field.
+/// Check that `got` (`SET` consecutive logged messages) equals `m`, field by field.
 fn check_all(got: &[LoggedMessage], m: &AllMessages) {
-    assert_eq!(got.len(), 9);
+    assert_eq!(got.len(), SET);
     let topics: Vec<&str> = got.iter().map(|g| g.topic.as_str()).collect();
     assert_eq!(
         topics,
@@ -24,7 +24,8 @@ fn check_all(got: &[LoggedMessage], m: &AllMessages) {
             "/position_setpoint",
             "/status",
             "/lockstep_ack",
-            "/event"
+            "/event",
+            "/gps"
         ]
     );
     assert_eq!(decode::<ImuSample>(&got[0].value).unwrap(), m.imu);
@@ -38,6 +39,7 @@ fn check_all(got: &[LoggedMessage], m: &AllMessages) {
     assert_eq!(st.last_error(), "pose timeout → hover (ü)");
     assert_eq!(decode::<LockstepAck>(&got[7].value).unwrap(), m.ack);
     assert_eq!(decode::<LogEvent>(&got[8].value).unwrap(), m.event);
+    assert_eq!(decode::<GpsFix>(&got[9].value).unwrap(), m.gps);
     // Times from the header stamps; publish/receive stamps where they exist.
     assert_eq!(got[0].log_time_ns, m.imu.header.stamp_ns);
     assert_eq!(got[0].publish_time_ns, m.imu.publish_ns);
@@ -89,20 +91,20 @@ fn every_message_type_round_trips() {
             record_all(&mut r, m);
         }
         let stats = r.finish().unwrap();
-        assert_eq!(stats.total_messages, 180);
+        assert_eq!(stats.total_messages, 20 * SET as u64);
         for t in Topic::ALL {
             assert_eq!(stats.count(t), 20, "{t:?}");
         }
         let log = read_mcap_log(&path).unwrap();
         assert!(log.complete, "{:?}", log.stopped_by);
         assert!(log.finished);
-        assert_eq!(log.messages.len(), 180);
-        for (chunk, m) in log.messages.chunks(9).zip(&sets) {
+        assert_eq!(log.messages.len(), 20 * SET);
+        for (chunk, m) in log.messages.chunks(SET).zip(&sets) {
             check_all(chunk, m);
         }
         // The simple tuple reader agrees.
         let simple = read_mcap(&path).unwrap();
-        assert_eq!(simple.len(), 180);
+        assert_eq!(simple.len(), 20 * SET);
         assert_eq!(simple[0].0, "/imu");
         assert_eq!(simple[0].1, sets[0].imu.header.stamp_ns);
         assert_eq!(simple[0].2, log.messages[0].value);
@@ -141,7 +143,7 @@ fn channels_are_json_with_jsonschema_matching_the_messages() {
         check_against_schema(&value, &schema, &m.channel.topic);
         seen += 1;
     }
-    assert_eq!(seen, 9);
+    assert_eq!(seen, SET);
 }
 
 /// A small structural JSON Schema check (type, properties, required, array length).
@@ -202,7 +204,7 @@ fn killed_recorder_keeps_everything_up_to_the_last_flush() {
     for k in 30..40 {
         record_all(&mut r, &all_messages(k * 1000, k + 1, 0.2));
     }
-    assert_eq!(r.stats().unflushed_messages, 90);
+    assert_eq!(r.stats().unflushed_messages, 10 * SET as u64);
     // Simulate SIGKILL: no finish, no drop, no destructor flushing anything.
     std::mem::forget(r);
 
@@ -211,16 +213,16 @@ fn killed_recorder_keeps_everything_up_to_the_last_flush() {
     let log = read_mcap_log(&path).unwrap();
     assert!(log.complete, "{:?}", log.stopped_by);
     assert!(!log.finished);
-    assert_eq!(log.messages.len(), 30 * 9, "exactly the flushed messages");
-    for (chunk, m) in log.messages.chunks(9).zip(&first) {
+    assert_eq!(log.messages.len(), 30 * SET, "exactly the flushed messages");
+    for (chunk, m) in log.messages.chunks(SET).zip(&first) {
         check_all(chunk, m);
     }
-    assert_eq!(read_mcap(&path).unwrap().len(), 270);
+    assert_eq!(read_mcap(&path).unwrap().len(), 30 * SET);
 
     // And it can be rewritten into a clean file.
     let fixed = tmp.path().join("fixed.mcap");
     let (n, was_complete) = recover_mcap(&path, &fixed).unwrap();
-    assert_eq!((n, was_complete), (270, true));
+    assert_eq!((n, was_complete), (30 * SET, true));
     let log2 = read_mcap_log(&fixed).unwrap();
     assert!(log2.complete && log2.finished);
     assert_eq!(log2.messages, log.messages);
@@ -270,7 +272,7 @@ fn truncation_case(cut_fraction: f64, path: &Path) {
     std::fs::write(path, &bytes[..cut as usize]).unwrap();
     let part = read_mcap_log(path).unwrap();
     assert!(
-        part.messages.len() >= 90,
+        part.messages.len() >= 10 * SET,
         "lost flushed messages: {}",
         part.messages.len()
     );
@@ -380,7 +382,7 @@ fn dropping_the_recorder_finishes_the_file() {
     }
     let log = read_mcap_log(&path).unwrap();
     assert!(log.complete && log.finished);
-    assert_eq!(log.messages.len(), 9);
+    assert_eq!(log.messages.len(), SET);
 }
 
 #[test]
@@ -583,6 +585,19 @@ fn from_pools(u: &[u64; 16], f: &[f64; 32], text: &str) -> AllMessages {
             process: w(0),
             reserved: w(1),
         },
+        gps: GpsFix {
+            header: h(8),
+            latitude_deg: f[3],
+            longitude_deg: f[4],
+            altitude_msl_m: f[5],
+            velocity_ned_mps: a3(6),
+            ground_speed_mps: f[9],
+            course_deg: f[10],
+            hdop: f[11],
+            vdop: f[12],
+            fix_type: w(2),
+            satellites_visible: w(3),
+        },
         event: LogEvent {
             stamp_ns: u[11],
             level: EventLevel::ALL[(u[12] % 4) as usize],
@@ -616,7 +631,7 @@ proptest! {
         record_all(&mut r, &m);
         r.finish().unwrap();
         let log = read_mcap_log(&path).unwrap();
-        prop_assert_eq!(log.messages.len(), 9);
+        prop_assert_eq!(log.messages.len(), SET);
         for g in &log.messages {
             assert_matches(&g.topic, &g.value, &m);
         }
@@ -630,5 +645,39 @@ proptest! {
         for (x, y) in back.position_m.iter().zip(&m.truth.position_m) {
             prop_assert_eq!(x.to_bits(), y.to_bits());
         }
+    }
+}
+
+/// An unknown GPS figure (NaN) survives both encodings (JSON writes it as
+/// `null`, which reads back as NaN).
+#[test]
+fn an_unknown_gps_figure_reads_back_as_nan_in_both_encodings() {
+    for encoding in [Encoding::Protobuf, Encoding::Json] {
+        let tmp = tempfile::tempdir().unwrap();
+        let path = tmp.path().join("flight.mcap");
+        let mut r = FlightRecorder::create(
+            &path,
+            RecorderOptions {
+                encoding,
+                ..RecorderOptions::default()
+            },
+        )
+        .unwrap();
+        let fix = GpsFix {
+            latitude_deg: 47.4,
+            hdop: f64::NAN,
+            course_deg: f64::NAN,
+            ..GpsFix::default()
+        };
+        r.record(&fix).unwrap();
+        r.finish().unwrap();
+        let log = read_mcap_log(&path).unwrap();
+        assert_eq!(log.messages.len(), 1);
+        let back = decode::<GpsFix>(&log.messages[0].value).unwrap();
+        assert!(
+            back.hdop.is_nan() && back.course_deg.is_nan(),
+            "{encoding:?}: {back:?}"
+        );
+        assert_eq!(back.latitude_deg, 47.4);
     }
 }

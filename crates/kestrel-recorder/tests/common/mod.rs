@@ -25,7 +25,11 @@ pub struct AllMessages {
     pub status: ProcessStatus,
     pub ack: LockstepAck,
     pub event: LogEvent,
+    pub gps: GpsFix,
 }
+
+/// Messages in one [`AllMessages`] set (one per topic).
+pub const SET: usize = Topic::ALL.len();
 
 pub fn all_messages(t: u64, seq: u64, x: f64) -> AllMessages {
     let mut status = ProcessStatus {
@@ -124,6 +128,19 @@ pub fn all_messages(t: u64, seq: u64, x: f64) -> AllMessages {
             kind: "failsafe".into(),
             text: format!("pose lost at seq {seq}, \"hold\""),
         },
+        gps: GpsFix {
+            header: hdr(t + 8, seq),
+            latitude_deg: 47.397742 + x * 1e-6,
+            longitude_deg: 8.545594 - x * 1e-6,
+            altitude_msl_m: 488.0 + x,
+            velocity_ned_mps: [0.5 + x, -0.25, 0.125],
+            ground_speed_mps: 0.56 + x,
+            course_deg: 333.4,
+            hdop: 0.3,
+            vdop: 0.4,
+            fix_type: gps_fix_type::FIX_3D,
+            satellites_visible: 10,
+        },
     }
 }
 
@@ -137,6 +154,7 @@ pub fn record_all(r: &mut FlightRecorder, m: &AllMessages) {
     r.record(&m.status).unwrap();
     r.record(&m.ack).unwrap();
     r.record_event(&m.event).unwrap();
+    r.record(&m.gps).unwrap();
 }
 
 /// Decode `v` (a message of `topic` in the JSON form) into its struct and
@@ -153,6 +171,7 @@ pub fn assert_matches(topic: &str, v: &serde_json::Value, m: &AllMessages) -> us
         Topic::Status => assert_eq!(decode::<ProcessStatus>(v).unwrap(), m.status),
         Topic::LockstepAck => assert_eq!(decode::<LockstepAck>(v).unwrap(), m.ack),
         Topic::Event => assert_eq!(decode::<LogEvent>(v).unwrap(), m.event),
+        Topic::Gps => assert_eq!(decode::<GpsFix>(v).unwrap(), m.gps),
     }
     t.index()
 }
@@ -172,6 +191,7 @@ pub fn times_of(t: Topic, m: &AllMessages) -> (u64, u64, u32) {
         Topic::Status => f(&m.status),
         Topic::LockstepAck => f(&m.ack),
         Topic::Event => f(&m.event),
+        Topic::Gps => f(&m.gps),
     }
 }
 

@@ -23,8 +23,8 @@
 use super::fly_events::Reliability;
 use anyhow::Context;
 use kestrel_bus::msg::{
-    ActuatorCommand, AttitudeSetpoint, Header, ImuSample, LockstepAck, PlantTruth, PoseSample,
-    PositionSetpoint, ProcessStatus, RejectCounts, process_id,
+    ActuatorCommand, AttitudeSetpoint, GpsFix, Header, ImuSample, LockstepAck, PlantTruth,
+    PoseSample, PositionSetpoint, ProcessStatus, RejectCounts, process_id,
 };
 use kestrel_bus::{Bus, Publisher, Subscriber, Topic, now_ns};
 use kestrel_config::{StackConfig, Timing};
@@ -209,6 +209,7 @@ struct Subs {
     truth: Subscriber<PlantTruth>,
     imu: Subscriber<ImuSample>,
     pose: Subscriber<PoseSample>,
+    gps: Subscriber<GpsFix>,
     setpoint: Subscriber<AttitudeSetpoint>,
     command: Subscriber<ActuatorCommand>,
     request: Subscriber<PositionSetpoint>,
@@ -230,6 +231,7 @@ impl Subs {
             truth: bus.subscriber_with_buffer(PlantTruth::QOS.max_buffer)?,
             imu: bus.subscriber_with_buffer(ImuSample::QOS.max_buffer)?,
             pose: bus.subscriber_with_buffer(PoseSample::QOS.max_buffer)?,
+            gps: bus.subscriber_with_buffer(GpsFix::QOS.max_buffer)?,
             setpoint: bus.subscriber_with_buffer(AttitudeSetpoint::QOS.max_buffer)?,
             command: bus.subscriber_with_buffer(ActuatorCommand::QOS.max_buffer)?,
             request: bus.subscriber_with_buffer(PositionSetpoint::QOS.max_buffer)?,
@@ -245,6 +247,7 @@ impl Subs {
             ("plant_truth", self.truth.lost_samples()),
             ("imu", self.imu.lost_samples()),
             ("pose", self.pose.lost_samples()),
+            ("gps", self.gps.lost_samples()),
             ("attitude_setpoint", self.setpoint.lost_samples()),
             ("actuator_command", self.command.lost_samples()),
             ("position_setpoint", self.request.lost_samples()),
@@ -526,6 +529,9 @@ impl Recorder {
         }
         while let Some(m) = self.subs.pose.receive()? {
             self.batch.push(Logged::Pose(m));
+        }
+        while let Some(m) = self.subs.gps.receive()? {
+            self.batch.push(Logged::Gps(m));
         }
         while let Some(m) = self.subs.setpoint.receive()? {
             self.batch.push(Logged::Setpoint(m));

@@ -3,7 +3,7 @@
 
 use anyhow::Context;
 use kestrel_bus::msg::{
-    ActuatorCommand, AttitudeSetpoint, ImuSample, PlantTruth, PoseSample, PositionSetpoint,
+    ActuatorCommand, AttitudeSetpoint, GpsFix, ImuSample, PlantTruth, PoseSample, PositionSetpoint,
     ProcessStatus,
 };
 use kestrel_bus::{Bus, Publisher, Subscriber, Topic, Waiter};
@@ -24,6 +24,7 @@ pub struct BusPorts {
     applied_in: Option<Subscriber<PositionSetpoint>>,
     land_in: Option<Subscriber<PositionSetpoint>>,
     status_in: Option<Subscriber<ProcessStatus>>,
+    gps_in: Option<Subscriber<GpsFix>>,
     truth_out: Option<Publisher<PlantTruth>>,
     imu_out: Option<Publisher<ImuSample>>,
     pose_out: Option<Publisher<PoseSample>>,
@@ -33,6 +34,7 @@ pub struct BusPorts {
     applied_out: Option<Publisher<PositionSetpoint>>,
     land_out: Option<Publisher<PositionSetpoint>>,
     status_out: Option<Publisher<ProcessStatus>>,
+    gps_out: Option<Publisher<GpsFix>>,
 }
 
 fn sub<T: Topic>(bus: &Bus, port: Port, queue: usize) -> anyhow::Result<Subscriber<T>> {
@@ -117,6 +119,7 @@ impl BusPorts {
                 Port::PositionApplied => p.applied_in = Some(sub(bus, port, queue)?),
                 Port::LandRequest => p.land_in = Some(sub(bus, port, queue)?),
                 Port::Status => p.status_in = Some(sub(bus, port, queue)?),
+                Port::Gps => p.gps_in = Some(sub(bus, port, queue)?),
             }
         }
         for port in decl.outputs.iter().copied() {
@@ -130,6 +133,7 @@ impl BusPorts {
                 Port::PositionApplied => p.applied_out = Some(publ(bus, port)?),
                 Port::LandRequest => p.land_out = Some(publ(bus, port)?),
                 Port::Status => p.status_out = Some(publ(bus, port)?),
+                Port::Gps => p.gps_out = Some(publ(bus, port)?),
             }
         }
         Ok(p)
@@ -166,6 +170,7 @@ impl BusPorts {
                 }
                 Port::LandRequest => fill_one(&mut self.land_in, i.need, &mut inbox.land_request)?,
                 Port::Status => fill_one(&mut self.status_in, i.need, &mut inbox.status)?,
+                Port::Gps => fill_one(&mut self.gps_in, i.need, &mut inbox.gps)?,
             }
         }
         Ok(())
@@ -197,6 +202,7 @@ impl BusPorts {
             Port::PositionApplied => publish_all(&mut self.applied_out, &out.position_applied),
             Port::LandRequest => publish_all(&mut self.land_out, &out.land_request),
             Port::Status => publish_all(&mut self.status_out, &out.status),
+            Port::Gps => publish_all(&mut self.gps_out, &out.gps),
         }
     }
 
@@ -215,6 +221,7 @@ impl BusPorts {
             Port::PositionApplied => attach(waiter, &self.applied_in),
             Port::LandRequest => attach(waiter, &self.land_in),
             Port::Status => attach(waiter, &self.status_in),
+            Port::Gps => attach(waiter, &self.gps_in),
         }
     }
 
@@ -230,6 +237,7 @@ impl BusPorts {
             Port::PositionApplied => lost(&self.applied_in),
             Port::LandRequest => lost(&self.land_in),
             Port::Status => lost(&self.status_in),
+            Port::Gps => lost(&self.gps_in),
         }
     }
 
