@@ -52,7 +52,7 @@ pub use publisher::{Publisher, SendError};
 pub use subscriber::{ReceiveError, Subscriber};
 pub use time::{now_ns, termination_requested};
 pub use topic::{Qos, Topic};
-pub use wait::{WaitError, WaitOutcome, WaitStrategy, Waiter};
+pub use wait::{LateCounts, WaitError, WaitOutcome, WaitStrategy, Waiter};
 
 #[cfg(test)]
 mod tests;

@@ -135,6 +135,22 @@ pub struct Waiter {
     /// One `pollfd` per entry (event mode), same order as `entries`; kept
     /// here so a wait allocates nothing.
     pollfds: Vec<libc::pollfd>,
+    /// Scheduled spin: late data is waited for on bus events (see
+    /// [`Waiter::with_event_fallback`]).
+    event_fallback: bool,
+    late: LateCounts,
+}
+
+/// What became of the scheduled spins of [`Waiter::wait_expected`] whose
+/// data came after the spin window (counts since the waiter was made).
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct LateCounts {
+    /// Waits whose data had not landed by the end of the spin window.
+    pub late_waits: u64,
+    /// Blocking event waits of those (the fall-back with bus events).
+    pub event_blocks: u64,
+    /// Sleep-poll slices of those (the fall-back without bus events).
+    pub poll_slices: u64,
 }
 
 impl Waiter {
@@ -148,7 +164,32 @@ impl Waiter {
             strategy,
             entries: Vec::new(),
             pollfds: Vec::new(),
+            event_fallback: false,
+            late: LateCounts::default(),
         })
+    }
+
+    /// For a [`WaitStrategy::SleepSpin`] waiter used only through
+    /// [`Waiter::wait_expected`]: on a bus with events, subscribers attached
+    /// from now on get a listener, and data that misses the spin window is
+    /// waited for by blocking on its event (one kernel wake-up) instead of
+    /// sleep-polling. Each scheduled wait drains the notifications that
+    /// landed while it spun before it sleeps (off the data's path), so they
+    /// never pile up. A waiter whose subscribers got no listener (bus
+    /// without events) keeps sleep-polling. No effect on other strategies.
+    pub fn with_event_fallback(mut self) -> Self {
+        self.event_fallback = matches!(self.strategy, WaitStrategy::SleepSpin { .. });
+        self
+    }
+
+    /// The late-data counts of the scheduled spins so far.
+    pub fn late_counts(&self) -> LateCounts {
+        self.late
+    }
+
+    /// Every attached subscriber has a listener (event waits possible).
+    fn has_events(&self) -> bool {
+        !self.pollfds.is_empty() && self.pollfds.len() == self.entries.len()
     }
 
     /// The strategy of this waiter.
@@ -179,6 +220,17 @@ impl Waiter {
                     });
                 }
                 None => return Err(WaitError::EventsDisabled),
+            }
+        } else if self.event_fallback {
+            match sub.listener() {
+                Some(Ok(l)) => Some(l),
+                Some(Err(reason)) => {
+                    return Err(WaitError::Listener {
+                        topic: sub.topic().to_string(),
+                        reason,
+                    });
+                }
+                None => None, // no bus events: late data is sleep-polled
             }
         } else {
             None
@@ -281,10 +333,12 @@ impl Waiter {
     /// 1. sleep (absolute deadline) until `expected − spin_us`;
     /// 2. spin on the queues until the data lands, at most until
     ///    `expected + spin_us` (so at most `2 · spin_us` of spinning per wait);
-    /// 3. late data: sleep-poll in slices of `spin_us / 4` (at least 20 µs)
-    ///    until the deadline (without bus events there is nothing to block on;
-    ///    each slice is one more wake-up, so a margin that catches most
-    ///    samples matters).
+    /// 3. late data: with [`Waiter::with_event_fallback`] on a bus with
+    ///    events, block on the subscribers' events until the deadline (one
+    ///    kernel wake-up when the data lands); otherwise sleep-poll in
+    ///    slices of `spin_us / 4` (at least 20 µs) until the deadline (each
+    ///    slice is one more wake-up, so a margin that catches most samples
+    ///    matters). [`Waiter::late_counts`] counts both.
     ///
     /// `expected_ns = None`: one sleep to the deadline (no spin), then
     /// [`WaitOutcome::Ready`] if data came meanwhile.
@@ -321,6 +375,12 @@ impl Waiter {
         // Late data is polled in slices of a quarter margin (at least 20 µs).
         let poll_ns = (margin / 4).max(20_000);
         let mut spins = 0u32;
+        let mut late = false;
+        if self.has_events() {
+            // Notifications of data taken while spinning: drop them now, off
+            // the data's path, so a late wait blocks until new data.
+            self.drain_notifications()?;
+        }
         loop {
             if termination_requested() {
                 return Ok(WaitOutcome::Terminated);
@@ -339,10 +399,43 @@ impl Waiter {
                     return Ok(WaitOutcome::Ready);
                 }
             } else {
-                // Late data: sleep-poll.
-                sleep_until_ns_or_signal((now + poll_ns).min(deadline_ns));
+                if !late {
+                    late = true;
+                    self.late.late_waits += 1;
+                }
+                if self.has_events() {
+                    // Late data: block on its event.
+                    self.late.event_blocks += 1;
+                    let slice = (deadline_ns - now).min(SIGNAL_SLICE_NS);
+                    if let Some(out) = self.block_on_events(slice)? {
+                        return Ok(out);
+                    }
+                } else {
+                    // Late data without bus events: sleep-poll.
+                    self.late.poll_slices += 1;
+                    sleep_until_ns_or_signal((now + poll_ns).min(deadline_ns));
+                }
             }
         }
+    }
+
+    /// Take every pending notification of the attached listeners without
+    /// blocking.
+    fn drain_notifications(&mut self) -> Result<(), WaitError> {
+        for e in &self.entries {
+            if let Some(l) = &e.listener {
+                match l.try_wait(|_| {}) {
+                    Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                    Err(err) => {
+                        return Err(WaitError::Listener {
+                            topic: e.topic.clone(),
+                            reason: format!("{err:?}"),
+                        });
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Block up to `slice_ns` (exact, ns) until a listener is notified, then
@@ -642,6 +735,64 @@ mod tests {
         e.attach(&s).unwrap();
         let d = now_ns() + 200_000;
         assert_eq!(e.wait_expected(None, d).unwrap(), WaitOutcome::Ready);
+        let _ = done_tx.send(());
+        h.join().unwrap();
+    }
+
+    /// A scheduled spin whose data misses the spin window waits for it on
+    /// the bus event with `with_event_fallback` (no sleep-poll slices), and
+    /// sleep-polls without it; the notifications of data taken while
+    /// spinning do not end a later wait early.
+    #[test]
+    fn late_data_of_a_scheduled_spin_is_waited_for_by_event() {
+        let inst = instance("late");
+        let b = Bus::open(&BusOptions::new(&inst, "n").with_events(true)).unwrap();
+        let mut p = b.publisher_on::<LockstepAck>("a").unwrap();
+        let mut s = b.subscriber_on::<LockstepAck>("a").unwrap();
+        let strategy = WaitStrategy::SleepSpin { spin_us: 50 };
+        let mut ev = b.waiter(strategy).unwrap().with_event_fallback();
+        ev.attach(&s).unwrap();
+        let mut poll = b.waiter(strategy).unwrap();
+        poll.attach(&s).unwrap();
+        // A sample taken at once leaves its notification pending.
+        p.publish(&LockstepAck::default()).unwrap();
+        assert_eq!(
+            ev.wait_expected(Some(now_ns()), now_ns() + 1_000_000_000)
+                .unwrap(),
+            WaitOutcome::Ready
+        );
+        assert!(s.receive().unwrap().is_some());
+        // Expected long ago: the spin window is over, the data is late.
+        for w in [&mut ev, &mut poll] {
+            let d = now_ns() + 5_000_000;
+            let expected = Some(now_ns() - 10_000_000);
+            assert_eq!(w.wait_expected(expected, d).unwrap(), WaitOutcome::Timeout);
+            assert!(now_ns() >= d);
+        }
+        let (e, q) = (ev.late_counts(), poll.late_counts());
+        assert_eq!(e.late_waits, 1);
+        assert!(e.event_blocks >= 1, "{e:?}");
+        assert_eq!(e.poll_slices, 0, "{e:?}");
+        assert_eq!(q.late_waits, 1);
+        assert_eq!(q.event_blocks, 0, "{q:?}");
+        assert!(q.poll_slices >= 1, "{q:?}");
+        // Late data wakes the event wait.
+        drop(p);
+        let (done_tx, done_rx) = std::sync::mpsc::channel::<()>();
+        let inst2 = inst.clone();
+        let h = std::thread::spawn(move || {
+            let b = Bus::open(&BusOptions::new(&inst2, "helper").with_events(true)).unwrap();
+            let mut p = b.publisher_on::<LockstepAck>("a").unwrap();
+            std::thread::sleep(Duration::from_millis(2)); // ordering only
+            p.publish(&LockstepAck::default()).unwrap();
+            let _ = done_rx.recv_timeout(GUARD);
+        });
+        let d = now_ns() + 3_000_000_000;
+        assert_eq!(
+            ev.wait_expected(Some(now_ns() - 10_000_000), d).unwrap(),
+            WaitOutcome::Ready
+        );
+        assert!(now_ns() < d);
         let _ = done_tx.send(());
         h.join().unwrap();
     }

@@ -16,9 +16,15 @@ use kestrel_nodes::graph::{Node, NodeDecl};
 use kestrel_rt::{ShutdownFlag, SupervisorWatch};
 
 /// Whether the bus of this configuration runs in event mode (every process of
-/// an instance must agree): only real-time flights with `wait_strategy = "event"`.
+/// an instance must agree): real-time flights with `wait_strategy = "event"`,
+/// and with `"sleep_spin"`, whose scheduled spins fall back to the event wait
+/// for data that misses the spin window (publishers then notify every sample).
 pub fn bus_events(cfg: &StackConfig) -> bool {
-    cfg.stack.timing == Timing::Realtime && cfg.stack.wait_strategy == WaitStrategySetting::Event
+    cfg.stack.timing == Timing::Realtime
+        && matches!(
+            cfg.stack.wait_strategy,
+            WaitStrategySetting::Event | WaitStrategySetting::SleepSpin
+        )
 }
 
 /// Bus options of node `node` for this configuration: its instance, its

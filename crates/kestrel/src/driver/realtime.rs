@@ -64,6 +64,10 @@ pub fn run<N: Node + ?Sized, O: Observer>(
         _ => crate::process::wait_strategy(env.cfg),
     };
     let mut waiter = env.bus.waiter(strategy)?;
+    if decl.trigger == Trigger::Sample(Port::Imu) {
+        // Waited for only by the scheduled spin below: late samples by event.
+        waiter = waiter.with_event_fallback();
+    }
     let trigger_port = match decl.trigger {
         Trigger::Sample(port) => {
             ports.attach(&mut waiter, port)?;
@@ -297,7 +301,10 @@ pub fn run_owner<B: IoBackend, S: IoBackend, O: Observer>(
     // Commands taken as they arrive between ticks (when the observer wants
     // their receipt stamped): the exact-deadline waiter on the command port.
     let mut receipt = if obs.wants_command_receipt() {
-        let mut w = env.bus.waiter(crate::process::wait_strategy(cfg))?;
+        let mut w = env
+            .bus
+            .waiter(crate::process::wait_strategy(cfg))?
+            .with_event_fallback();
         ports.attach(&mut w, Port::Command)?;
         Some(w)
     } else {
