@@ -210,7 +210,8 @@ impl Waiter {
     /// Wake on data of `sub` too. In event mode this creates a listener on
     /// the topic's event service.
     pub fn attach<T: Topic>(&mut self, sub: &Subscriber<T>) -> Result<(), WaitError> {
-        let listener = if self.strategy == WaitStrategy::Event {
+        let event_mode = self.strategy == WaitStrategy::Event;
+        let listener = if event_mode || self.event_fallback {
             match sub.listener() {
                 Some(Ok(l)) => Some(l),
                 Some(Err(reason)) => {
@@ -219,18 +220,8 @@ impl Waiter {
                         reason,
                     });
                 }
-                None => return Err(WaitError::EventsDisabled),
-            }
-        } else if self.event_fallback {
-            match sub.listener() {
-                Some(Ok(l)) => Some(l),
-                Some(Err(reason)) => {
-                    return Err(WaitError::Listener {
-                        topic: sub.topic().to_string(),
-                        reason,
-                    });
-                }
-                None => None, // no bus events: late data is sleep-polled
+                None if event_mode => return Err(WaitError::EventsDisabled),
+                None => None, // scheduled spin without bus events: late data is sleep-polled
             }
         } else {
             None
