@@ -129,10 +129,13 @@ const NS_PER_MS: u64 = 1_000_000;
 /// [`Outcome::DataIncomplete`]; one stopped by a signal is
 /// [`Outcome::Interrupted`].
 pub fn run(args: &FlyArgs) -> anyhow::Result<Outcome> {
+    let command_started = now_ns();
     let (cfg, config_path) = validate(args)?;
     let mut flight = Flight::start(args, cfg, config_path)?;
-    let end = flight.supervise()?;
+    flight.command_started = command_started;
+    let mut end = flight.supervise()?;
     flight.stop();
+    end.stopped_wall = Some(now_ns());
     flight.report(&end)
 }
 
@@ -194,6 +197,8 @@ struct FlightEnd {
     signal: Option<i32>,
     release_wall: Option<u64>,
     end_wall: Option<u64>,
+    /// When every process had exited (monotonic ns).
+    stopped_wall: Option<u64>,
 }
 
 /// A running flight: the launcher's side of it.
@@ -218,7 +223,10 @@ struct Flight {
     table: ProcTable,
     supervisor: Supervisor,
     reports: Reports,
+    /// When the launch began, after the checks (monotonic ns).
     started: u64,
+    /// When the command began, before the checks (monotonic ns).
+    command_started: u64,
     /// The launcher's bus node (dropped after its ports).
     _bus: Bus,
     /// The external simulator of `--sim-command` (stopped after the stack).
@@ -298,6 +306,7 @@ impl Flight {
             supervisor: Supervisor::new(&cfg),
             reports: Reports::default(),
             started,
+            command_started: started,
             sim,
             cfg,
         };
@@ -420,6 +429,10 @@ impl Flight {
             if now >= next_announce {
                 self.announce(now, mode::NORMAL);
                 next_announce = now + crate::process::STATUS_PERIOD_NS;
+            } else {
+                // A process that subscribed since (io's start-up wait) gets
+                // the launcher's status now, not at the next announcement.
+                let _ = self.my_status.deliver_history();
             }
             if now >= next_procs_json {
                 self.write_processes_json();
@@ -599,9 +612,15 @@ impl Flight {
         );
     }
 
-    /// 5. Stop: attitude first (motors to zero), then io, guidance, vision.
+    /// 5. Stop: attitude first (motors to zero), then io, guidance, vision,
+    /// each after the previous one exited; in lockstep all at once (the
+    /// simulated plant moves only by io's hand-over: nothing needs the order).
     fn stop(&mut self) {
-        self.table.stop_in_order(self.grace_ms, &self.log);
+        if self.lockstep {
+            self.table.stop_all_at_once(self.grace_ms, &self.log);
+        } else {
+            self.table.stop_in_order(self.grace_ms, &self.log);
+        }
         if let Some(sim) = self.sim.as_mut() {
             sim.stop();
             log_line(&self.log, "launcher", "--sim-command: simulator stopped");
@@ -654,7 +673,15 @@ impl Flight {
             log_acks: self.log_acks,
             files: &files,
             figures,
-            total_s: (now_ns() - self.started) as f64 * 1e-9,
+            total_s: (now_ns() - self.command_started) as f64 * 1e-9,
+            phases: super::fly_report::Phases::of(
+                self.command_started,
+                self.started,
+                end.release_wall,
+                end.end_wall,
+                end.stopped_wall,
+                now_ns(),
+            ),
             flight_wall_s: match (end.release_wall, end.end_wall) {
                 (Some(a), Some(b)) => Some((b - a) as f64 * 1e-9),
                 _ => None,

@@ -154,14 +154,44 @@ impl ProcTable {
         }
     }
 
+    /// Lockstep: SIGTERM to every process at once (still in
+    /// [`Role::STOP_ORDER`]), then wait for all within one `grace_ms`
+    /// (SIGKILL to a process group after it). The plant is simulated and
+    /// stepped only by io's hand-over, so no process needs another's final
+    /// output, and the stop costs one process's exit (its final-status
+    /// linger) instead of the sum of all four.
+    pub fn stop_all_at_once(&mut self, grace_ms: u64, log: &SharedLog) {
+        for role in Role::STOP_ORDER {
+            if let Some(p) = self.get(role)
+                && p.status.is_none()
+            {
+                let _ = kestrel_rt::signal_process(p.pid, kestrel_rt::SIGTERM);
+            }
+        }
+        let deadline = now_ns() + grace_ms.saturating_mul(1_000_000);
+        for role in Role::STOP_ORDER {
+            self.reap(role, deadline, grace_ms, log);
+        }
+    }
+
     fn stop_one(&mut self, role: Role, grace_ms: u64, log: &SharedLog) {
         let Some(p) = self.get(role) else { return };
         if p.status.is_some() {
             return;
         }
-        let pid = p.pid;
-        let _ = kestrel_rt::signal_process(pid, kestrel_rt::SIGTERM);
+        let _ = kestrel_rt::signal_process(p.pid, kestrel_rt::SIGTERM);
         let deadline = now_ns() + grace_ms.saturating_mul(1_000_000);
+        self.reap(role, deadline, grace_ms, log);
+    }
+
+    /// Wait for `role` to exit until `deadline` (monotonic ns), then SIGKILL
+    /// its process group.
+    fn reap(&mut self, role: Role, deadline: u64, grace_ms: u64, log: &SharedLog) {
+        let Some(p) = self.get(role) else { return };
+        if p.status.is_some() {
+            return;
+        }
+        let pid = p.pid;
         loop {
             if let Ok(Some(s)) = p.child.try_wait() {
                 p.status = Some(s);

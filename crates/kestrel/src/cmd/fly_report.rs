@@ -206,10 +206,54 @@ pub struct FinalReport<'a> {
     pub total_s: f64,
     /// Wall time from release to the end of the flight, s.
     pub flight_wall_s: Option<f64>,
+    /// The whole command's wall time by phase (None if the flight never started).
+    pub phases: Option<Phases>,
     /// The write failures.
     pub failures: &'a [WriteFailure],
     /// When the command started (monotonic ns), for "since" times.
     pub started_ns: u64,
+}
+
+/// The wall time of `kestrel fly` by phase, s (all from the launcher's
+/// monotonic clock; the flight's start and end are when the launcher's
+/// supervisor, polling every 5 ms, saw the first and the last plant tick).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Phases {
+    /// Configuration and the stability gate (`kestrel certify`), s.
+    pub check_s: f64,
+    /// Run folder, recorder, process spawn, until the first tick, s.
+    pub start_s: f64,
+    /// First to last tick, s.
+    pub flight_s: f64,
+    /// Stopping the processes, s.
+    pub stop_s: f64,
+    /// Flight log, trajectory, summary, figures, report, s.
+    pub files_s: f64,
+}
+
+impl Phases {
+    /// The phases from the launcher's time stamps (monotonic ns): command
+    /// start, launch start, first and last tick seen, all processes
+    /// stopped, now. `None` without both flight stamps.
+    pub fn of(
+        command: u64,
+        launch: u64,
+        first_tick: Option<u64>,
+        last_tick: Option<u64>,
+        stopped: Option<u64>,
+        now: u64,
+    ) -> Option<Phases> {
+        let (a, b) = (first_tick?, last_tick?);
+        let stopped = stopped.unwrap_or(b).max(b);
+        let s = |from: u64, to: u64| to.saturating_sub(from) as f64 * 1e-9;
+        Some(Phases {
+            check_s: s(command, launch),
+            start_s: s(launch, a),
+            flight_s: s(a, b),
+            stop_s: s(b, stopped),
+            files_s: s(stopped, now),
+        })
+    }
 }
 
 /// Print the final report (stdout; a closed stdout is ignored).
@@ -225,6 +269,12 @@ pub fn print_final(r: &FinalReport<'_>) {
         },
         r.total_s
     ));
+    if let Some(p) = r.phases {
+        out(&format!(
+            "  wall time by phase: check {:.3} s, start-up {:.3} s, flight {:.3} s, stop {:.3} s, files and report {:.3} s",
+            p.check_s, p.start_s, p.flight_s, p.stop_s, p.files_s
+        ));
+    }
     print_process_table(r.procs);
     out(&format!(
         "  final position error {:.6} m; {}",

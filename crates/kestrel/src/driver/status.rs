@@ -88,9 +88,15 @@ impl StatusReporter {
     }
 
     /// Publish if the status period elapsed at `now` (monotonic ns).
+    /// Otherwise hand the newest status to subscribers that joined since
+    /// (iceoryx2 delivers history from the publisher's side only): the
+    /// lockstep owner's start-up wait sees a node's announcement at once, not
+    /// up to [`STATUS_PERIOD_NS`] later. Cheap when nobody joined.
     pub fn poll(&mut self, now: u64) {
         if now >= self.next_ns {
             self.publish(now);
+        } else {
+            let _ = self.publisher.deliver_history();
         }
     }
 
