@@ -318,8 +318,11 @@ pub fn run_owner<N: Node + ?Sized, O: Observer>(
     let mut sensed = Box::<Mailbox>::default();
     let mut out = Box::<Mailbox>::default();
     tracing::info!(ticks = n, "lockstep flight starts");
+    // Ticks that waited for the recorder, and how long (ns), for the log.
+    let (mut held_ticks, mut held_ns) = (0u64, 0u64);
     for k in 0..n {
         // Flow control: stay within half the recorder's queue.
+        let held_from = (k >= rec_next + ahead).then(now_ns);
         while k >= rec_next + ahead {
             while let Some(a) = ack_rec.receive()? {
                 rec_next = rec_next.max(a.tick + 1);
@@ -330,6 +333,10 @@ pub fn run_owner<N: Node + ?Sized, O: Observer>(
             if !poll_wait(&ack_rec, env, obs)? {
                 return Ok(false);
             }
+        }
+        if let Some(from) = held_from {
+            held_ticks += 1;
+            held_ns += now_ns().saturating_sub(from);
         }
         let t = k * step_ns;
         inbox.clear();
@@ -397,6 +404,11 @@ pub fn run_owner<N: Node + ?Sized, O: Observer>(
     sensed.clear();
     node.step(Phase::Sense, n * step_ns, &inbox, &mut sensed);
     ports.publish_port(Port::Truth, &sensed)?;
-    tracing::info!(ticks = n, "lockstep flight done");
+    tracing::info!(
+        ticks = n,
+        held_by_recorder_ticks = held_ticks,
+        held_by_recorder_ms = held_ns as f64 * 1e-6,
+        "lockstep flight done"
+    );
     Ok(true)
 }
