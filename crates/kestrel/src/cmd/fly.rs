@@ -613,8 +613,9 @@ impl Flight {
     }
 
     /// 5. Stop: attitude first (motors to zero), then io, guidance, vision,
-    /// each after the previous one exited; in lockstep all at once (the
-    /// simulated plant moves only by io's hand-over: nothing needs the order).
+    ///    each after the previous one exited; in lockstep all at once (the
+    ///    simulated plant moves only by io's hand-over: nothing needs the
+    ///    order).
     fn stop(&mut self) {
         if self.lockstep {
             self.table.stop_all_at_once(self.grace_ms, &self.log);
