@@ -118,7 +118,7 @@ impl Observer for StatusObserver<'_> {
     }
 
     fn idle(&mut self, now: u64) {
-        self.status.poll(now);
+        self.status.poll_idle(now);
     }
 
     fn counters(&mut self, missed: u64, overruns: u64) {

@@ -88,11 +88,18 @@ impl StatusReporter {
     }
 
     /// Publish if the status period elapsed at `now` (monotonic ns).
-    /// Otherwise hand the newest status to subscribers that joined since
-    /// (iceoryx2 delivers history from the publisher's side only): the
-    /// lockstep owner's start-up wait sees a node's announcement at once, not
-    /// up to [`STATUS_PERIOD_NS`] later. Cheap when nobody joined.
     pub fn poll(&mut self, now: u64) {
+        if now >= self.next_ns {
+            self.publish(now);
+        }
+    }
+
+    /// [`StatusReporter::poll`] for a process that is waiting: also hand
+    /// the newest status to subscribers that joined since the last publish
+    /// (iceoryx2 delivers history from the publisher's side only), so the
+    /// lockstep owner's start-up wait sees a node's announcement at once,
+    /// not up to [`STATUS_PERIOD_NS`] later. Cheap when nobody joined.
+    pub fn poll_idle(&mut self, now: u64) {
         if now >= self.next_ns {
             self.publish(now);
         } else {
