@@ -372,3 +372,41 @@ pub fn failure_text(f: &WriteFailure, started_ns: u64) -> String {
         f.items_lost
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use super::Phases;
+
+    #[test]
+    fn phases_split_the_command_at_the_launchers_stamps() {
+        let ms = 1_000_000;
+        let p = Phases::of(
+            1_000 * ms,
+            1_200 * ms,
+            Some(1_260 * ms),
+            Some(2_300 * ms),
+            Some(2_340 * ms),
+            2_350 * ms,
+        )
+        .expect("both flight stamps given");
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-9;
+        assert!(close(p.check_s, 0.2), "{p:?}");
+        assert!(close(p.start_s, 0.06), "{p:?}");
+        assert!(close(p.flight_s, 1.04), "{p:?}");
+        assert!(close(p.stop_s, 0.04), "{p:?}");
+        assert!(close(p.files_s, 0.01), "{p:?}");
+        // The phases add up to the whole command.
+        let sum = p.check_s + p.start_s + p.flight_s + p.stop_s + p.files_s;
+        assert!(close(sum, 1.35), "{sum}");
+    }
+
+    #[test]
+    fn no_phases_without_a_flight() {
+        assert_eq!(Phases::of(0, 10, None, None, Some(20), 30), None);
+        assert_eq!(Phases::of(0, 10, Some(15), None, Some(20), 30), None);
+        // No stop stamp: the stop is counted as zero, the rest as files.
+        let p = Phases::of(0, 10, Some(15), Some(25), None, 40).expect("stamps");
+        assert_eq!(p.stop_s, 0.0);
+        assert!((p.files_s - 15e-9).abs() < 1e-15, "{p:?}");
+    }
+}
