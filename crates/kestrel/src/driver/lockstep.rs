@@ -7,7 +7,15 @@
 //! driver: the flight is byte-identical to `kestrel sim`.
 //!
 //! Waiting polls the queue with `std::thread::yield_now()` between polls (an
-//! event wake-up costs tens of µs on a small VM, a yield a few). Before tick
+//! event wake-up costs tens of µs on a small VM, a yield a few). Measured on
+//! the 2-vCPU VM with `cargo run --release -p kestrel-bench --example
+//! handover` (a ring of four processes on `lockstep_ack` ports, as here):
+//! one hand-over p50 / mean 4.3 / 9.4 µs with yield-polling, 12.9 / 14.3 µs
+//! blocking on the iceoryx2 event, 38.5 / 41.1 µs spinning 20 µs before
+//! blocking, and ~8 ms with pure spinning (four spinners on two cores wait
+//! for the scheduler tick). Yield-polling is the cheapest; at its mean, the
+//! 30 s, 1 kHz paper flight (4 hand-overs per tick, 120 000 in all) cannot
+//! take less than ≈ 0.8–1.1 s on that machine. Before tick
 //! 0 the owner waits until every other node of the tick order and the
 //! launcher's recorder have announced themselves on the status topic (each
 //! announces only after creating all its ports), and it never runs more
@@ -318,8 +326,11 @@ pub fn run_owner<N: Node + ?Sized, O: Observer>(
     let mut sensed = Box::<Mailbox>::default();
     let mut out = Box::<Mailbox>::default();
     tracing::info!(ticks = n, "lockstep flight starts");
+    // Ticks that waited for the recorder, and how long (ns), for the log.
+    let (mut held_ticks, mut held_ns) = (0u64, 0u64);
     for k in 0..n {
         // Flow control: stay within half the recorder's queue.
+        let held_from = (k >= rec_next + ahead).then(now_ns);
         while k >= rec_next + ahead {
             while let Some(a) = ack_rec.receive()? {
                 rec_next = rec_next.max(a.tick + 1);
@@ -330,6 +341,10 @@ pub fn run_owner<N: Node + ?Sized, O: Observer>(
             if !poll_wait(&ack_rec, env, obs)? {
                 return Ok(false);
             }
+        }
+        if let Some(from) = held_from {
+            held_ticks += 1;
+            held_ns += now_ns().saturating_sub(from);
         }
         let t = k * step_ns;
         inbox.clear();
@@ -397,6 +412,11 @@ pub fn run_owner<N: Node + ?Sized, O: Observer>(
     sensed.clear();
     node.step(Phase::Sense, n * step_ns, &inbox, &mut sensed);
     ports.publish_port(Port::Truth, &sensed)?;
-    tracing::info!(ticks = n, "lockstep flight done");
+    tracing::info!(
+        ticks = n,
+        held_by_recorder_ticks = held_ticks,
+        held_by_recorder_ms = held_ns as f64 * 1e-6,
+        "lockstep flight done"
+    );
     Ok(true)
 }

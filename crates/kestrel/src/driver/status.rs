@@ -94,6 +94,19 @@ impl StatusReporter {
         }
     }
 
+    /// [`StatusReporter::poll`] for a process that is waiting: also hand
+    /// the newest status to subscribers that joined since the last publish
+    /// (iceoryx2 delivers history from the publisher's side only), so the
+    /// lockstep owner's start-up wait sees a node's announcement at once,
+    /// not up to [`STATUS_PERIOD_NS`] later. Cheap when nobody joined.
+    pub fn poll_idle(&mut self, now: u64) {
+        if now >= self.next_ns {
+            self.publish(now);
+        } else {
+            let _ = self.publisher.deliver_history();
+        }
+    }
+
     /// Publish now (start-up announcement, final status).
     pub fn publish(&mut self, now: u64) {
         self.next_ns = now.saturating_add(STATUS_PERIOD_NS);
