@@ -177,24 +177,64 @@ pub fn effective_uid() -> u32 {
 /// - otherwise `$XDG_RUNTIME_DIR/kestrel/<instance>` when `XDG_RUNTIME_DIR`
 ///   is set to an absolute path;
 /// - otherwise `/tmp/kestrel-<euid>/<instance>` (created 0700 and checked like
-///   any other root directory, so a squatted `/tmp/kestrel-<euid>` is refused).
+///   any other root directory, so a squatted `/tmp/kestrel-<euid>` is refused);
+/// - and when that choice's parent (`/run`, `$XDG_RUNTIME_DIR`, `/tmp`) is not
+///   a RAM file system (tmpfs/ramfs) but `/dev/shm` is:
+///   `/dev/shm/kestrel-<euid>/<instance>`, checked like the `/tmp` one.
+///   iceoryx2 `fsync`s each of its ~165 small node and service files per
+///   flight; on a disk that costs ≈ 12 ms each (measured on an ext4 `/run`:
+///   lockstep start-up 0.23 s, on tmpfs 0.06 s).
 ///
 /// `instance` must be a valid bus instance name (`[A-Za-z0-9_-]`, checked by
 /// [`crate::Bus::open`] before it calls this).
 pub fn default_root_dir(instance: &str) -> PathBuf {
     let euid = effective_uid();
     let xdg = std::env::var_os("XDG_RUNTIME_DIR").map(PathBuf::from);
-    default_root_dir_for(instance, euid, xdg.as_deref())
+    default_root_dir_for(instance, euid, xdg.as_deref(), on_ram_fs)
 }
 
-fn default_root_dir_for(instance: &str, euid: u32, xdg: Option<&Path>) -> PathBuf {
-    if euid == 0 {
-        return Path::new(ROOT_USER_BASE).join(instance);
+fn default_root_dir_for(
+    instance: &str,
+    euid: u32,
+    xdg: Option<&Path>,
+    on_ram: impl Fn(&Path) -> bool,
+) -> PathBuf {
+    let (parent, dir) = if euid == 0 {
+        (
+            PathBuf::from("/run"),
+            Path::new(ROOT_USER_BASE).join(instance),
+        )
+    } else {
+        match xdg {
+            Some(x) if x.is_absolute() => (x.to_path_buf(), x.join("kestrel").join(instance)),
+            _ => (
+                PathBuf::from("/tmp"),
+                PathBuf::from(format!("/tmp/kestrel-{euid}")).join(instance),
+            ),
+        }
+    };
+    if !on_ram(&parent) && on_ram(Path::new(SHM_DIR)) {
+        return Path::new(SHM_DIR)
+            .join(format!("kestrel-{euid}"))
+            .join(instance);
     }
-    match xdg {
-        Some(x) if x.is_absolute() => x.join("kestrel").join(instance),
-        _ => PathBuf::from(format!("/tmp/kestrel-{euid}")).join(instance),
-    }
+    dir
+}
+
+/// Whether `path` is on a RAM file system (tmpfs or ramfs, `statfs(2)`);
+/// `false` when it cannot be told.
+pub fn on_ram_fs(path: &Path) -> bool {
+    const TMPFS_MAGIC: i64 = 0x0102_1994;
+    const RAMFS_MAGIC: i64 = 0x8584_58f6;
+    let Ok(c) = std::ffi::CString::new(path.as_os_str().as_encoded_bytes()) else {
+        return false;
+    };
+    // SAFETY: `c` is a valid NUL-terminated path and `st` a writable statfs
+    // that statfs(2) fills; nothing is kept past the call.
+    let mut st: libc::statfs = unsafe { std::mem::zeroed() };
+    // SAFETY: as above.
+    let rc = unsafe { libc::statfs(c.as_ptr(), &mut st) };
+    rc == 0 && matches!(st.f_type as i64, TMPFS_MAGIC | RAMFS_MAGIC)
 }
 
 /// Create (missing components with mode `0700`) and check the private root
@@ -349,24 +389,56 @@ mod tests {
 
     #[test]
     fn default_root_dir_choices() {
+        let all_ram = |_: &Path| true;
         assert_eq!(
-            default_root_dir_for("k1", 0, Some(Path::new("/run/user/0"))),
+            default_root_dir_for("k1", 0, Some(Path::new("/run/user/0")), all_ram),
             PathBuf::from("/run/kestrel/k1")
         );
         assert_eq!(
-            default_root_dir_for("k1", 1000, Some(Path::new("/run/user/1000"))),
+            default_root_dir_for("k1", 1000, Some(Path::new("/run/user/1000")), all_ram),
             PathBuf::from("/run/user/1000/kestrel/k1")
         );
         assert_eq!(
-            default_root_dir_for("k1", 1000, None),
+            default_root_dir_for("k1", 1000, None, all_ram),
             PathBuf::from("/tmp/kestrel-1000/k1")
         );
         assert_eq!(
-            default_root_dir_for("k1", 1000, Some(Path::new("relative"))),
+            default_root_dir_for("k1", 1000, Some(Path::new("relative")), all_ram),
             PathBuf::from("/tmp/kestrel-1000/k1")
+        );
+        // A parent on disk: /dev/shm when that is a RAM file system.
+        let shm_only = |p: &Path| p == Path::new(SHM_DIR);
+        assert_eq!(
+            default_root_dir_for("k1", 0, None, shm_only),
+            PathBuf::from("/dev/shm/kestrel-0/k1")
+        );
+        assert_eq!(
+            default_root_dir_for("k1", 1000, Some(Path::new("/run/user/1000")), shm_only),
+            PathBuf::from("/dev/shm/kestrel-1000/k1")
+        );
+        // Nothing on RAM: the usual choice.
+        let none = |_: &Path| false;
+        assert_eq!(
+            default_root_dir_for("k1", 0, None, none),
+            PathBuf::from("/run/kestrel/k1")
         );
         assert!(default_root_dir("x").is_absolute());
         assert!(default_root_dir("x").ends_with("x"));
+    }
+
+    /// The kernel's own answer (statfs) for the file systems every Linux
+    /// host has: /proc is not a RAM file system; /dev/shm is tmpfs where
+    /// /proc/mounts says so.
+    #[test]
+    fn ram_fs_detection_agrees_with_proc_mounts() {
+        assert!(!on_ram_fs(Path::new("/proc")));
+        assert!(!on_ram_fs(Path::new("/no/such/dir")));
+        let mounts = std::fs::read_to_string("/proc/mounts").unwrap_or_default();
+        let shm_is_tmpfs = mounts.lines().any(|l| {
+            let f: Vec<&str> = l.split_whitespace().collect();
+            f.len() > 2 && f[1] == SHM_DIR && f[2] == "tmpfs"
+        });
+        assert_eq!(on_ram_fs(Path::new(SHM_DIR)), shm_is_tmpfs);
     }
 
     #[test]
