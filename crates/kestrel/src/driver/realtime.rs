@@ -210,14 +210,15 @@ impl SpinSchedule {
     }
 
     /// Until when io may wait for commands before plant tick `k` due at
-    /// `deadline_ns`: [`RECEIPT_GUARD_NS`] before it, and also the spin's
-    /// margin before it when io spins into that tick (so the sleep's own
-    /// lateness does not eat the spin).
-    fn receipt_until(&self, k: u64, deadline_ns: u64) -> u64 {
+    /// `deadline_ns`: [`RECEIPT_GUARD_NS`] before it, and with the scheduled
+    /// spin also the spin's margin (which covers the timer's lateness): the
+    /// receipt wait's last sleep ends up to that lateness after its end, so
+    /// with the guard alone io entered the ticks it does not spin into late
+    /// (an overrun every IMU period, measured: 3658 in 8000 ticks), and for
+    /// the ticks it spins into the sleep's lateness would eat the spin.
+    fn receipt_until(&self, _k: u64, deadline_ns: u64) -> u64 {
         let margin = match self.tick.as_ref().map(|w| w.strategy()) {
-            Some(kestrel_bus::WaitStrategy::SleepSpin { spin_us }) if self.spins_into(k) => {
-                u64::from(spin_us) * 1_000
-            }
+            Some(kestrel_bus::WaitStrategy::SleepSpin { spin_us }) => u64::from(spin_us) * 1_000,
             _ => 0,
         };
         deadline_ns.saturating_sub(RECEIPT_GUARD_NS + margin)
