@@ -13,9 +13,11 @@
 //! one hand-over p50 / mean 4.3 / 9.4 µs with yield-polling, 12.9 / 14.3 µs
 //! blocking on the iceoryx2 event, 38.5 / 41.1 µs spinning 20 µs before
 //! blocking, and ~8 ms with pure spinning (four spinners on two cores wait
-//! for the scheduler tick). Yield-polling is the cheapest; at its mean, the
+//! for the scheduler tick) — all on a loaded machine; quiet, yield-polling
+//! is 2.8–3.2 µs mean. Yield-polling is the cheapest; at its mean, the
 //! 30 s, 1 kHz paper flight (4 hand-overs per tick, 120 000 in all) cannot
-//! take less than ≈ 0.8–1.1 s on that machine. Before tick
+//! take less than ≈ 0.35–0.38 s quiet (0.8–1.1 s loaded) on that machine.
+//! Before tick
 //! 0 the owner waits until every other node of the tick order and the
 //! launcher's recorder have announced themselves on the status topic (each
 //! announces only after creating all its ports), and it never runs more
