@@ -10,6 +10,7 @@ mod fly_support;
 use fly_support::*;
 use kestrel_bus::msg::{ActuatorCommand, PlantTruth};
 use kestrel_recorder::LogEvent;
+use kestrel_system_tests::decoded;
 use kestrel_system_tests::prereq::{JMAVSIM, jmavsim_dir};
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -105,23 +106,13 @@ fn config(dir: &Path, port: u16, duration_s: f64) -> std::path::PathBuf {
     p
 }
 
-fn topic<T: kestrel_recorder::Recordable>(
-    msgs: &[(String, u64, serde_json::Value)],
-    name: &str,
-) -> Vec<T> {
-    msgs.iter()
-        .filter(|(t, _, _)| t == name)
-        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
-        .collect()
-}
-
 /// The run folder's flight.mcap: truth, commands and events, in log order.
 fn flight_log(out: &Path) -> (Vec<PlantTruth>, Vec<ActuatorCommand>, Vec<LogEvent>) {
     let msgs = kestrel_recorder::read_mcap(out.join("flight.mcap")).unwrap();
     (
-        topic(&msgs, "/plant_truth"),
-        topic(&msgs, "/actuator_command"),
-        topic(&msgs, "/event"),
+        decoded(&msgs, "/plant_truth"),
+        decoded(&msgs, "/actuator_command"),
+        decoded(&msgs, "/event"),
     )
 }
 
@@ -133,7 +124,7 @@ fn flight_log(out: &Path) -> (Vec<PlantTruth>, Vec<ActuatorCommand>, Vec<LogEven
 /// displacement seen, largest disagreement with the truth), m.
 fn check_gps(out: &Path, truth: &[PlantTruth], duration_s: f64) -> (usize, usize, f64, f64) {
     let msgs = kestrel_recorder::read_mcap(out.join("flight.mcap")).unwrap();
-    let gps: Vec<kestrel_bus::msg::GpsFix> = topic(&msgs, "/gps");
+    let gps: Vec<kestrel_bus::msg::GpsFix> = decoded(&msgs, "/gps");
     let expected = duration_s / 0.052;
     let n = gps.len() as f64;
     assert!(

@@ -15,6 +15,7 @@
 mod fly_support;
 use fly_support::*;
 use kestrel_bus::msg::{PlantTruth, PoseSample, PositionSetpoint, ProcessStatus, process_id};
+use kestrel_system_tests::decoded;
 use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -84,16 +85,6 @@ fn mavlink_section(port: u16, frame: &str) -> String {
 
 fn messages(out: &Path) -> Vec<(String, u64, serde_json::Value)> {
     kestrel_recorder::read_mcap(out.join("flight.mcap")).unwrap()
-}
-
-fn decoded<T: kestrel_recorder::Recordable>(
-    msgs: &[(String, u64, serde_json::Value)],
-    topic: &str,
-) -> Vec<T> {
-    msgs.iter()
-        .filter(|(t, _, _)| t == topic)
-        .map(|(_, _, v)| kestrel_recorder::decode::<T>(v).unwrap())
-        .collect()
 }
 
 fn yaw_of(q: [f64; 4]) -> f64 {

@@ -12,6 +12,7 @@ mod fly_support;
 use fly_support::*;
 use kestrel_bus::msg::{ActuatorCommand, PlantTruth};
 use kestrel_recorder::LogEvent;
+use kestrel_system_tests::decoded;
 use kestrel_system_tests::prereq::PYMAVLINK;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -89,16 +90,6 @@ fn fly_peer(
     (o, ps, out)
 }
 
-fn topic<T: kestrel_recorder::Recordable>(
-    msgs: &[(String, u64, serde_json::Value)],
-    name: &str,
-) -> Vec<T> {
-    msgs.iter()
-        .filter(|(t, _, _)| t == name)
-        .map(|(_, _, v)| kestrel_recorder::decode(v).unwrap())
-        .collect()
-}
-
 /// Kestrel listening, the Python peer connecting; the same lockstep flight
 /// twice: take-off to (0, 0, −1.5) m converges (height error < 0.1 m,
 /// horizontal < 0.1 m at the end: this peer has no wind), and both runs'
@@ -115,17 +106,17 @@ fn python_peer_as_tcp_client_flies_the_same_flight_twice_identically() {
     assert_ok(&o2, &format!("kestrel fly (peer, run 2): peer {p2}"));
     let m1 = kestrel_recorder::read_mcap(out1.join("flight.mcap")).unwrap();
     let m2 = kestrel_recorder::read_mcap(out2.join("flight.mcap")).unwrap();
-    let t1: Vec<PlantTruth> = topic(&m1, "/plant_truth");
-    let t2: Vec<PlantTruth> = topic(&m2, "/plant_truth");
+    let t1: Vec<PlantTruth> = decoded(&m1, "/plant_truth");
+    let t2: Vec<PlantTruth> = decoded(&m2, "/plant_truth");
     assert_eq!(t1.len(), 30 * 250 + 1);
     // The flight's commands (the launcher's stop command at the end carries
     // a wall-clock stamp and is left out).
     let flight = |c: &ActuatorCommand| c.header.stamp_ns < 30_000_000_000;
-    let c1: Vec<ActuatorCommand> = topic::<ActuatorCommand>(&m1, "/actuator_command")
+    let c1: Vec<ActuatorCommand> = decoded::<ActuatorCommand>(&m1, "/actuator_command")
         .into_iter()
         .filter(flight)
         .collect();
-    let c2: Vec<ActuatorCommand> = topic::<ActuatorCommand>(&m2, "/actuator_command")
+    let c2: Vec<ActuatorCommand> = decoded::<ActuatorCommand>(&m2, "/actuator_command")
         .into_iter()
         .filter(flight)
         .collect();
@@ -147,7 +138,7 @@ fn python_peer_as_tcp_client_flies_the_same_flight_twice_identically() {
     let fin = t1.last().unwrap().position_m;
     assert!((fin[2] + 1.5).abs() < 0.1, "final {fin:?}");
     assert!(fin[0].hypot(fin[1]) < 0.1, "final {fin:?}");
-    let events: Vec<LogEvent> = topic(&m1, "/event");
+    let events: Vec<LogEvent> = decoded(&m1, "/event");
     assert!(
         !events
             .iter()
@@ -207,14 +198,14 @@ fn bad_input_from_the_simulator_is_a_logged_fault_never_a_panic() {
         );
         let msgs = kestrel_recorder::read_mcap(out.join("flight.mcap"))
             .unwrap_or_else(|e| panic!("log unreadable: {e}{ctx}"));
-        let events: Vec<LogEvent> = topic(&msgs, "/event");
+        let events: Vec<LogEvent> = decoded(&msgs, "/event");
         let texts: Vec<&str> = events.iter().map(|e| e.text.as_str()).collect();
         assert!(
             texts.iter().any(|e| e.contains(text)),
             "no event '{text}': {texts:#?}{ctx}"
         );
-        let truth: Vec<PlantTruth> = topic(&msgs, "/plant_truth");
-        let cmds: Vec<ActuatorCommand> = topic(&msgs, "/actuator_command");
+        let truth: Vec<PlantTruth> = decoded(&msgs, "/plant_truth");
+        let cmds: Vec<ActuatorCommand> = decoded(&msgs, "/actuator_command");
         assert!(
             cmds.iter()
                 .all(|c| c.rotor_thrust_n.iter().all(|f| f.is_finite())),
