@@ -87,6 +87,13 @@ fn interrupt_lockstep(name: &str, signals: &[i32], want_code: i32, want_name: &s
     wait_for(60.0, "the lockstep flight to start", || {
         std::fs::read_to_string(&log).is_ok_and(|l| l.contains("lockstep flight starts"))
     });
+    // ... and has flown: the recorder streamed trajectory rows past t = 0 (a
+    // signal within the first 10 ms of simulated time, 0.3 ms of wall time,
+    // left a summary of duration 0 once in a CI rehearsal).
+    let csv_path = out.join("trajectory.csv");
+    wait_for(60.0, "the first trajectory rows", || {
+        std::fs::read_to_string(&csv_path).is_ok_and(|c| c.lines().count() >= 3)
+    });
     for s in signals {
         signal(&child, *s);
     }
