@@ -10,8 +10,8 @@ mod fly_support;
 use fly_support::*;
 use kestrel_bus::msg::{ActuatorCommand, PlantTruth};
 use kestrel_recorder::LogEvent;
-use kestrel_system_tests::decoded;
 use kestrel_system_tests::prereq::{JMAVSIM, jmavsim_dir};
+use kestrel_system_tests::{decoded, free_tcp_port};
 use std::path::Path;
 use std::process::{Command, Stdio};
 
@@ -77,15 +77,6 @@ impl Drop for Jmavsim {
         }
         self.signal("-KILL");
     }
-}
-
-/// A TCP port nobody listens on right now.
-fn free_tcp_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
 }
 
 /// config/jmavsim.toml pointed at `port`, with `duration_s`.

@@ -12,22 +12,14 @@ mod fly_support;
 use fly_support::*;
 use kestrel_bus::msg::{ActuatorCommand, PlantTruth};
 use kestrel_recorder::LogEvent;
-use kestrel_system_tests::decoded;
 use kestrel_system_tests::prereq::PYMAVLINK;
+use kestrel_system_tests::{decoded, free_tcp_port};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
 #[test]
 fn prerequisite_pymavlink() {
     PYMAVLINK.assert_present();
-}
-
-fn free_tcp_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
 }
 
 /// config/jmavsim.toml, Kestrel listening on `port`, `duration_s`, extra

@@ -17,3 +17,11 @@ pub fn decoded<T: kestrel_recorder::Recordable>(msgs: &LogMessages, topic: &str)
         })
         .collect()
 }
+
+/// A local TCP port nobody listens on right now.
+pub fn free_tcp_port() -> u16 {
+    match std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()) {
+        Ok(a) => a.port(),
+        Err(e) => panic!("cannot find a free TCP port: {e}"),
+    }
+}

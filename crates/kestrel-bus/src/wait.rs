@@ -413,20 +413,7 @@ impl Waiter {
     /// Take every pending notification of the attached listeners without
     /// blocking.
     fn drain_notifications(&mut self) -> Result<(), WaitError> {
-        for e in &self.entries {
-            if let Some(l) = &e.listener {
-                match l.try_wait(|_| {}) {
-                    Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-                    Err(err) => {
-                        return Err(WaitError::Listener {
-                            topic: e.topic.clone(),
-                            reason: format!("{err:?}"),
-                        });
-                    }
-                }
-            }
-        }
-        Ok(())
+        self.entries.iter().try_for_each(drain_listener)
     }
 
     /// Block up to `slice_ns` (exact, ns) until a listener is notified, then
@@ -479,19 +466,8 @@ impl Waiter {
             return Ok(None);
         }
         for (e, p) in self.entries.iter().zip(&self.pollfds) {
-            if p.revents == 0 {
-                continue;
-            }
-            if let Some(l) = &e.listener {
-                match l.try_wait(|_| {}) {
-                    Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-                    Err(err) => {
-                        return Err(WaitError::Listener {
-                            topic: e.topic.clone(),
-                            reason: format!("{err:?}"),
-                        });
-                    }
-                }
+            if p.revents != 0 {
+                drain_listener(e)?;
             }
         }
         Ok(None)
@@ -547,6 +523,20 @@ impl Waiter {
                 }
             }
         }
+    }
+}
+
+/// Take the pending notifications of `e`'s listener (if any) without blocking.
+fn drain_listener(e: &Entry) -> Result<(), WaitError> {
+    let Some(l) = &e.listener else {
+        return Ok(());
+    };
+    match l.try_wait(|_| {}) {
+        Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+        Err(err) => Err(WaitError::Listener {
+            topic: e.topic.clone(),
+            reason: format!("{err:?}"),
+        }),
     }
 }
 
