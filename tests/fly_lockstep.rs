@@ -64,6 +64,13 @@ fn sitl_lockstep_equals_sim() {
 }
 
 #[test]
+fn x4flyer_lockstep_equals_sim() {
+    // IMU every 6 ticks, camera every 70: guidance has nothing due at 69 of
+    // 70 ticks and the lockstep driver skips it there.
+    lockstep_equals_sim("config/x4flyer.toml", "10", "x4f10_", 1);
+}
+
+#[test]
 fn raw_imu_lockstep_equals_sim() {
     // The raw IMU and the attitude estimator across the four processes.
     lockstep_equals_sim("config/sitl_raw.toml", "5", "raw5_", 1);

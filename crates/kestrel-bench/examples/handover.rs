@@ -173,7 +173,7 @@ impl Stage {
                 header: Header::default(),
                 tick,
                 process: 0,
-                reserved: 0,
+                flags: 0,
             })
             .expect("publish");
     }

@@ -504,7 +504,7 @@ impl ProcessStatus {
 /// tick `tick` (published after its output samples for that tick).
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("kestrel::LockstepAck@v1")]
+#[type_name("kestrel::LockstepAck@v2")]
 pub struct LockstepAck {
     /// `stamp_ns`: simulated time of the tick; `seq`: ack sequence.
     pub header: Header,
@@ -512,6 +512,15 @@ pub struct LockstepAck {
     pub tick: u64,
     /// One of [`process_id`].
     pub process: u32,
-    /// Reserved, 0.
-    pub reserved: u32,
+    /// Bit set of [`ack_flags`] (0: none).
+    pub flags: u32,
+}
+
+/// The bits of [`LockstepAck::flags`].
+pub mod ack_flags {
+    /// The stage after the sender in the tick order has nothing due at this
+    /// tick (its node declares `idle_without_input` and the tick is neither
+    /// on its period nor brought it a sample): it does not run at this tick,
+    /// and the stage after it goes on from this ack.
+    pub const NEXT_IDLE: u32 = 1;
 }

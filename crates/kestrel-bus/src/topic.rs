@@ -151,7 +151,7 @@ topic!(
 topic!(
     LockstepAck,
     "lockstep_ack",
-    "kestrel::LockstepAck@v1",
+    "kestrel::LockstepAck@v2",
     Qos {
         default_buffer: 16,
         max_buffer: FAST_MAX_BUFFER,

@@ -183,7 +183,7 @@ fn every_message_type_crosses_byte_exact() {
             header: header(8),
             tick: 0x0123_4567_89AB_CDEF,
             process: process_id::ATTITUDE,
-            reserved: 7,
+            flags: 7,
         },
         &mut exp,
         &mut keep,

@@ -343,6 +343,7 @@ impl Node for TelemetryNode {
             period_ticks: 1,
             period_ns: TELEMETRY_PERIOD_NS,
             rate_port: Port::PositionRequest,
+            idle_without_input: false,
         }
     }
 
@@ -540,6 +541,7 @@ impl Node for PoseIngestNode {
             period_ticks: 1,
             period_ns: INGEST_PERIOD_NS,
             rate_port: Port::Pose,
+            idle_without_input: false,
         }
     }
 

@@ -238,6 +238,15 @@ pub struct NodeDecl {
     pub period_ns: u64,
     /// The output counted as the node's achieved rate (status).
     pub rate_port: Port,
+    /// In the tick-driven drivers, a step on a tick that is not on the
+    /// node's period ([`Mailbox::periodic`] false) and brings none of its
+    /// declared inputs does nothing: no output, no change of state. The
+    /// lockstep driver then skips the node's hand-over at such ticks
+    /// ([`kestrel_bus::msg::ack_flags::NEXT_IDLE`]; the flight stays
+    /// byte-identical to the in-process driver, which still calls it).
+    /// Inputs from outside the tick order (operator requests) are taken at
+    /// the node's next due tick.
+    pub idle_without_input: bool,
 }
 
 /// A fixed-capacity batch of samples (no allocation): a `Vec` that never grows.

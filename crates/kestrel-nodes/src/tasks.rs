@@ -81,6 +81,7 @@ impl<B: IoBackend> Node for IoTask<B> {
             period_ticks: 1,
             period_ns: self.step_ns,
             rate_port: Port::Truth,
+            idle_without_input: false,
         }
     }
 
@@ -213,6 +214,7 @@ impl<S: PoseSource> Node for VisionTask<S> {
             period_ticks: 1,
             period_ns: VISION_IDLE_NS,
             rate_port: Port::Pose,
+            idle_without_input: false,
         }
     }
 
@@ -279,14 +281,24 @@ const GUIDANCE_INPUTS: &[InputDecl] = &[
 impl GuidanceTask {
     /// guidance of `cfg` around `node`.
     pub fn new(node: GuidanceNode, cfg: &StackConfig) -> Self {
+        let (fixed_rate, period_ticks, period_ns) = Self::params(cfg);
         Self {
             node,
-            fixed_rate: cfg.guidance.trigger == GuidanceTrigger::FixedRate,
-            period_ticks: cfg.guidance_period_ticks().max(1),
-            period_ns: ((1e9 / cfg.guidance_rate_hz()).round() as u64).max(1),
+            fixed_rate,
+            period_ticks,
+            period_ns,
             last_reject: None,
             land_refused: None,
         }
+    }
+
+    /// (fixed-rate trigger, period in ticks, period in ns) of `cfg`.
+    fn params(cfg: &StackConfig) -> (bool, u64, u64) {
+        (
+            cfg.guidance.trigger == GuidanceTrigger::FixedRate,
+            cfg.guidance_period_ticks().max(1),
+            ((1e9 / cfg.guidance_rate_hz()).round() as u64).max(1),
+        )
     }
 
     /// The guidance node (counters, vision state).
@@ -295,21 +307,43 @@ impl GuidanceTask {
     }
 }
 
+/// guidance's declaration (one place for [`GuidanceTask::decl`] and
+/// [`skippable_decl`]).
+fn guidance_decl(fixed_rate: bool, period_ticks: u64, period_ns: u64) -> NodeDecl {
+    NodeDecl {
+        id: NodeId::Guidance,
+        inputs: GUIDANCE_INPUTS,
+        outputs: &[Port::PositionApplied, Port::AttitudeSetpoint],
+        trigger: if fixed_rate {
+            Trigger::Period
+        } else {
+            Trigger::Sample(Port::Pose)
+        },
+        period_ticks,
+        period_ns,
+        rate_port: Port::AttitudeSetpoint,
+        // Without a pose, a request or a periodic tick, its step does nothing.
+        idle_without_input: true,
+    }
+}
+
+/// The declaration of `id` built from the configuration alone, if the node
+/// may be skipped at ticks with nothing due ([`NodeDecl::idle_without_input`]):
+/// guidance. The lockstep driver of the stage before it uses this to tell
+/// whether it is due.
+pub fn skippable_decl(id: NodeId, cfg: &StackConfig) -> Option<NodeDecl> {
+    match id {
+        NodeId::Guidance => {
+            let g = GuidanceTask::params(cfg);
+            Some(guidance_decl(g.0, g.1, g.2))
+        }
+        NodeId::Io | NodeId::Vision | NodeId::Attitude | NodeId::Telemetry => None,
+    }
+}
+
 impl Node for GuidanceTask {
     fn decl(&self) -> NodeDecl {
-        NodeDecl {
-            id: NodeId::Guidance,
-            inputs: GUIDANCE_INPUTS,
-            outputs: &[Port::PositionApplied, Port::AttitudeSetpoint],
-            trigger: if self.fixed_rate {
-                Trigger::Period
-            } else {
-                Trigger::Sample(Port::Pose)
-            },
-            period_ticks: self.period_ticks,
-            period_ns: self.period_ns,
-            rate_port: Port::AttitudeSetpoint,
-        }
+        guidance_decl(self.fixed_rate, self.period_ticks, self.period_ns)
     }
 
     fn step(&mut self, _phase: Phase, t_ns: u64, inbox: &Mailbox, out: &mut Mailbox) {
@@ -473,6 +507,7 @@ impl Node for AttitudeTask {
             period_ticks: self.period_ticks,
             period_ns: self.period_ns,
             rate_port: Port::Command,
+            idle_without_input: false,
         }
     }
 

@@ -52,6 +52,7 @@ impl Node for Idle {
             period_ticks: 1,
             period_ns: 1_000_000,
             rate_port: Port::Pose,
+            idle_without_input: false,
         }
     }
     fn step(&mut self, _phase: Phase, _t: u64, _inbox: &Mailbox, _out: &mut Mailbox) {}

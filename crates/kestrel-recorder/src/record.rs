@@ -317,7 +317,7 @@ message_table!(LockstepAck, "kestrel.LockstepAck", remote("LockstepAck", Lockste
     header: Header = 1,
     tick: u64 = 2,
     process: u32 = 3,
-    reserved: u32 = 4,
+    flags: u32 = 4,
 );
 
 message_table!(GpsFix, "kestrel.GpsFix", remote("GpsFix", GpsFixDef);

@@ -583,7 +583,7 @@ fn from_pools(u: &[u64; 16], f: &[f64; 32], text: &str) -> AllMessages {
             header: h(7),
             tick: u[10],
             process: w(0),
-            reserved: w(1),
+            flags: w(1),
         },
         gps: GpsFix {
             header: h(8),

@@ -155,6 +155,8 @@ struct RecNode {
     /// Time the step takes before it publishes (simulated work, so that a
     /// driver handing over before the step ends is caught).
     work: std::time::Duration,
+    /// vision: a pose only at ticks that are multiples of this (1: every tick).
+    pose_every: u64,
 }
 
 impl RecNode {
@@ -179,13 +181,23 @@ impl Node for RecNode {
                     .as_slice()
                     .iter()
                     .any(|t| t.header.source_seq == k),
-                NodeId::Guidance => inbox
-                    .pose
-                    .as_slice()
-                    .iter()
-                    .any(|p| p.header.source_seq == k),
+                // (A step on guidance's period without a pose has none to see.)
+                NodeId::Guidance => {
+                    !k.is_multiple_of(self.pose_every)
+                        || inbox
+                            .pose
+                            .as_slice()
+                            .iter()
+                            .any(|p| p.header.source_seq == k)
+                }
+                // A setpoint of this tick exactly when vision made a pose.
                 NodeId::Attitude => {
-                    inbox.attitude_setpoint.last().map(|s| s.header.source_seq) == Some(k)
+                    let sp = inbox.attitude_setpoint.last().map(|s| s.header.source_seq);
+                    if k.is_multiple_of(self.pose_every) {
+                        sp == Some(k)
+                    } else {
+                        sp.is_none()
+                    }
                 }
                 NodeId::Io | NodeId::Telemetry => true,
             };
@@ -203,9 +215,11 @@ impl Node for RecNode {
                 for t in inbox.truth.as_slice() {
                     let k = t.header.source_seq;
                     self.record(&mut log, k, phase);
-                    let mut p = PoseSample::default();
-                    p.header.source_seq = k;
-                    out.pose.push(p);
+                    if k == STAND || k.is_multiple_of(self.pose_every) {
+                        let mut p = PoseSample::default();
+                        p.header.source_seq = k;
+                        out.pose.push(p);
+                    }
                 }
             }
             NodeId::Guidance => {
@@ -308,6 +322,7 @@ fn in_process_driver_follows_the_tick_order() {
         tick_of_time: step,
         missing: missing.clone(),
         work: std::time::Duration::ZERO,
+        pose_every: 1,
     };
     let (mut v, mut g, mut a) = (node(d[1]), node(d[2]), node(d[3]));
     let mut graph = kestrel_nodes::driver::Graph::new(&mut io, &mut v, &mut g, &mut a).unwrap();
@@ -351,20 +366,23 @@ impl Stack {
     }
 }
 
-#[test]
-fn lockstep_driver_follows_the_tick_order() {
-    let _g = serial();
-    let _d = deadline("lockstep_driver_follows_the_tick_order", 60);
+/// Run `n` ticks under the lockstep driver, vision making a pose every
+/// `pose_every` ticks; returns the call log and the steps that missed their
+/// predecessor's output.
+fn run_lockstep(
+    tag: &str,
+    n: u64,
+    pose_every: u64,
+) -> (Vec<(u64, NodeId, Phase)>, Vec<(u64, NodeId, Phase)>) {
     let mut cfg = cfg();
     cfg.stack.timing = kestrel_config::Timing::Lockstep;
-    let n: u64 = 40;
     assert!(
         n < (lockstep::recorder_min_buffer() / 2) as u64,
         "no recorder in this test"
     );
     cfg.scenario.duration_s = n as f64 * cfg.step_ns() as f64 * 1e-9;
     let d = real_decls(&cfg);
-    let stack = Arc::new(Stack::new("lockstep"));
+    let stack = Arc::new(Stack::new(tag));
     let log: Log = Arc::default();
     let stop = ShutdownFlag::new();
     let mut threads = Vec::new();
@@ -386,6 +404,7 @@ fn lockstep_driver_follows_the_tick_order() {
                 } else {
                     std::time::Duration::ZERO
                 },
+                pose_every,
             };
             let mut ports = BusPorts::open(&bus, &decl).unwrap();
             let env = Env {
@@ -451,23 +470,66 @@ fn lockstep_driver_follows_the_tick_order() {
     announcer.join().unwrap();
     assert!(done);
     let missing = missing.lock().unwrap().clone();
+    let log = log.lock().unwrap().clone();
+    (log, missing)
+}
+
+/// The log's common checks: nothing missed its predecessor's output, the
+/// final state is sensed once, ticks do not interleave.
+fn assert_lockstep_log(log: &[(u64, NodeId, Phase)], missing: &[(u64, NodeId, Phase)], n: u64) {
     assert!(
         missing.is_empty(),
         "steps without their predecessor's output: {missing:?}"
     );
-    let log = log.lock().unwrap().clone();
     // The final state (tick n) is sensed once more, nothing else runs on it.
-    assert_eq!(by_tick(&log, n), vec![(NodeId::Io, Phase::Sense)]);
-    let expected = expected_tick();
-    for k in 0..n {
-        assert_eq!(by_tick(&log, k), expected, "tick {k}");
-    }
+    assert_eq!(by_tick(log, n), vec![(NodeId::Io, Phase::Sense)]);
     // Globally, tick k's calls all come before tick k+1's.
     let order: Vec<u64> = log.iter().map(|(k, _, _)| *k).filter(|k| *k < n).collect();
     assert!(
         order.windows(2).all(|w| w[0] <= w[1]),
         "ticks interleaved: {order:?}"
     );
+}
+
+#[test]
+fn lockstep_driver_follows_the_tick_order() {
+    let _g = serial();
+    let _d = deadline("lockstep_driver_follows_the_tick_order", 60);
+    let n = 40;
+    let (log, missing) = run_lockstep("lockstep", n, 1);
+    assert_lockstep_log(&log, &missing, n);
+    let expected = expected_tick();
+    for k in 0..n {
+        assert_eq!(by_tick(&log, k), expected, "tick {k}");
+    }
+}
+
+#[test]
+fn lockstep_driver_skips_guidance_exactly_at_its_idle_ticks() {
+    let _g = serial();
+    let _d = deadline(
+        "lockstep_driver_skips_guidance_exactly_at_its_idle_ticks",
+        60,
+    );
+    // Poses every 3rd tick; guidance's period (the camera's, 32 ticks in
+    // sitl.toml) puts tick 32 on its period without a pose.
+    let (n, pose_every) = (40, 3);
+    let period = real_decls(&cfg())[2].period_ticks;
+    assert_eq!(period, 32, "sitl.toml's guidance period changed");
+    let (log, missing) = run_lockstep("skip", n, pose_every);
+    assert_lockstep_log(&log, &missing, n);
+    let mut skipped = 0;
+    for k in 0..n {
+        let due = k.is_multiple_of(pose_every) || k.is_multiple_of(period);
+        let expected: Vec<(NodeId, Phase)> = expected_tick()
+            .into_iter()
+            .filter(|(id, _)| due || *id != NodeId::Guidance)
+            .collect();
+        skipped += u64::from(!due);
+        assert_eq!(by_tick(&log, k), expected, "tick {k} (guidance due: {due})");
+    }
+    // 40 ticks − 14 multiples of 3 − tick 32.
+    assert_eq!(skipped, 25, "ticks where guidance had nothing due");
 }
 
 #[test]
@@ -494,6 +556,7 @@ fn realtime_driver_respects_the_declared_data_flow() {
                 tick_of_time: None,
                 missing: Arc::default(),
                 work: std::time::Duration::ZERO,
+                pose_every: 1,
             };
             let mut ports = BusPorts::open(&bus, &decl).unwrap();
             let env = Env {

@@ -156,7 +156,7 @@ pub fn record_tick(r: &mut FlightRecorder, k: u64) -> Result<u64, RecorderError>
             header: h(t, k + 1, t, k + 1),
             tick: k,
             process: p,
-            reserved: 0,
+            flags: 0,
         })?;
     }
     Ok(tick_messages(k))

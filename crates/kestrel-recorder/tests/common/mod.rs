@@ -119,7 +119,7 @@ pub fn all_messages(t: u64, seq: u64, x: f64) -> AllMessages {
             header: hdr(t + 6, seq),
             tick: seq * 5,
             process: process_id::VISION,
-            reserved: 0,
+            flags: 0,
         },
         event: LogEvent {
             stamp_ns: t + 7,

@@ -399,7 +399,7 @@ impl Recorder {
                 },
                 tick: t.header.stamp_ns / self.step_ns,
                 process: process_id::LAUNCHER,
-                reserved: 0,
+                flags: 0,
             });
         }
         if let Some(mut a) = self.aligned.take() {

@@ -6,6 +6,15 @@
 //! waits on it. Same nodes, same order, same inputs as the in-process
 //! driver: the flight is byte-identical to `kestrel sim`.
 //!
+//! **Idle stages are skipped.** A node whose declaration says
+//! [`NodeDecl::idle_without_input`] (guidance) does nothing at a tick off
+//! its period that brings none of its inputs; the stage before it knows
+//! that from what it published itself and flags its ack
+//! [`ack_flags::NEXT_IDLE`]: the idle node drops that ack without stepping,
+//! and the stage after it ([`AckMarker`]) goes on from it — one hand-over
+//! fewer, and the same calls with effect as the in-process driver, which
+//! still calls the idle step.
+//!
 //! Waiting polls the queue with `std::thread::yield_now()` between polls (an
 //! event wake-up costs tens of µs on a small VM, a yield a few). Measured on
 //! the 2-vCPU VM with `cargo run --release -p kestrel-bench --example
@@ -28,12 +37,13 @@ use super::{Env, Observer, finish_step};
 use anyhow::bail;
 use kestrel_bus::msg::{
     ActuatorCommand, AttitudeSetpoint, Header, ImuSample, LockstepAck, PlantTruth, PoseSample,
-    ProcessStatus, process_id,
+    ProcessStatus, ack_flags, process_id,
 };
 use kestrel_bus::{Publisher, Subscriber, Topic, now_ns};
 use kestrel_nodes::graph::{
     Mailbox, Marker, Node, NodeDecl, NodeId, Phase, Port, Stage, TICK_ORDER,
 };
+use kestrel_nodes::tasks::skippable_decl;
 
 /// How long the owner waits for the other processes to announce themselves, ns.
 pub const READY_TIMEOUT_NS: u64 = 60_000_000_000;
@@ -52,9 +62,21 @@ pub fn poll_wait<T: Topic, O: Observer>(
     env: &Env<'_>,
     obs: &mut O,
 ) -> anyhow::Result<bool> {
+    poll_until(env, obs, || Ok(sub.has_samples()?))
+}
+
+/// Poll `ready` until it is true ([`poll_wait`] for any condition).
+///
+/// # Errors
+/// The error of `ready`.
+fn poll_until<O: Observer>(
+    env: &Env<'_>,
+    obs: &mut O,
+    mut ready: impl FnMut() -> anyhow::Result<bool>,
+) -> anyhow::Result<bool> {
     let mut n: u32 = 0;
     loop {
-        if sub.has_samples()? {
+        if ready()? {
             return Ok(true);
         }
         n = n.wrapping_add(1);
@@ -79,6 +101,7 @@ fn ack(
     id: NodeId,
     k: u64,
     step_ns: u64,
+    flags: u32,
 ) -> anyhow::Result<()> {
     if let Some(p) = p.as_mut() {
         p.publish(&LockstepAck {
@@ -88,10 +111,86 @@ fn ack(
             },
             tick: k,
             process: process_id_of(id),
-            reserved: 0,
+            flags,
         })?;
     }
     Ok(())
+}
+
+/// [`ack_flags::NEXT_IDLE`] if the node of `next` (the following stage's
+/// declaration, if it may be skipped) has nothing due at tick `k` after this
+/// stage published `out`: the tick is off its period and `out` holds none of
+/// its inputs; else 0.
+fn idle_flag(next: Option<&NodeDecl>, k: u64, out: &Mailbox) -> u32 {
+    let idle = next.is_some_and(|d| {
+        !k.is_multiple_of(d.period_ticks.max(1)) && d.inputs.iter().all(|i| out.count(i.port) == 0)
+    });
+    if idle { ack_flags::NEXT_IDLE } else { 0 }
+}
+
+/// The acks a stage waits on: its predecessor's (one flagged
+/// [`ack_flags::NEXT_IDLE`] says this stage is idle at that tick: it is
+/// dropped), and, when the predecessor may be skipped
+/// ([`NodeDecl::idle_without_input`]), the acks of the stage before that, of
+/// which only those flagged [`ack_flags::NEXT_IDLE`] count.
+struct AckMarker {
+    prev: Subscriber<LockstepAck>,
+    bypass: Option<Subscriber<LockstepAck>>,
+}
+
+impl AckMarker {
+    /// The marker of stage `index` if it is [`Marker::Ack`]. Subscribes
+    /// before the node announces itself (see [`run`]).
+    fn open(env: &Env<'_>, index: usize) -> anyhow::Result<Option<Self>> {
+        let Marker::Ack(prev) = Stage::marker(index) else {
+            return Ok(None);
+        };
+        let sub = |n: NodeId| {
+            env.bus
+                .subscriber_on_with_buffer::<LockstepAck>(n.name(), ACK_QUEUE)
+        };
+        let bypass = match (skippable_decl(prev, env.cfg), Stage::marker(index - 1)) {
+            (None, _) => None,
+            (Some(_), Marker::Ack(before)) => Some(sub(before)?),
+            (Some(_), Marker::Owner | Marker::Truth) => bail!(
+                "lockstep: {} may be skipped but follows io, which cannot flag it idle",
+                prev.name()
+            ),
+        };
+        Ok(Some(Self {
+            prev: sub(prev)?,
+            bypass,
+        }))
+    }
+
+    /// The tick of the next marker queued, if any (oldest first; the
+    /// bypass's unflagged acks are dropped: the skippable stage runs then).
+    fn next(&mut self) -> anyhow::Result<Option<u64>> {
+        while let Some(a) = self.prev.receive()? {
+            if a.flags & ack_flags::NEXT_IDLE == 0 {
+                return Ok(Some(a.tick));
+            }
+        }
+        if let Some(b) = self.bypass.as_mut() {
+            while let Some(a) = b.receive()? {
+                if a.flags & ack_flags::NEXT_IDLE != 0 {
+                    return Ok(Some(a.tick));
+                }
+            }
+        }
+        Ok(None)
+    }
+
+    /// Poll until a marker may be queued; `Ok(false)` on shutdown.
+    fn wait<O: Observer>(&self, env: &Env<'_>, obs: &mut O) -> anyhow::Result<bool> {
+        poll_until(env, obs, || {
+            Ok(self.prev.has_samples()?
+                || match &self.bypass {
+                    Some(b) => b.has_samples()?,
+                    None => false,
+                })
+        })
+    }
 }
 
 /// The `kestrel_bus::msg::process_id` of a node.
@@ -138,13 +237,12 @@ pub fn run<N: Node + ?Sized, O: Observer>(
     // publishes its status, the owner starts tick 0 once all have): an ack
     // subscriber made after it could miss the predecessor's ack of tick 0
     // and wait for ever.
-    let mut ack_in = match Stage::marker(index) {
-        Marker::Ack(prev) => Some(
-            env.bus
-                .subscriber_on_with_buffer::<LockstepAck>(prev.name(), ACK_QUEUE)?,
-        ),
-        Marker::Owner | Marker::Truth => None,
-    };
+    let mut ack_in = AckMarker::open(env, index)?;
+    // The next stage's declaration if it may be skipped at idle ticks.
+    let next = TICK_ORDER
+        .get(index + 1)
+        .and_then(|s| skippable_decl(s.node, env.cfg));
+    let next = next.as_ref();
     obs.started(now_ns());
     match (Stage::marker(index), ack_in.as_mut()) {
         (Marker::Owner, _) => bail!("the tick owner runs under `run_owner`"),
@@ -181,7 +279,7 @@ pub fn run<N: Node + ?Sized, O: Observer>(
                     ports,
                     obs,
                 )?;
-                ack(&mut ack_out, decl.id, k, step_ns)?;
+                ack(&mut ack_out, decl.id, k, step_ns, idle_flag(next, k, &out))?;
             }
             obs.counters(ports.lost(Port::Truth), 0);
         },
@@ -189,24 +287,24 @@ pub fn run<N: Node + ?Sized, O: Observer>(
             bail!("{}: no ack subscriber for {}", decl.id.name(), prev.name())
         }
         (Marker::Ack(_), Some(ack_in)) => loop {
-            if !poll_wait(ack_in, env, obs)? {
+            if !ack_in.wait(env, obs)? {
                 return Ok(());
             }
-            while let Some(a) = ack_in.receive()? {
+            while let Some(k) = ack_in.next()? {
                 inbox.clear();
                 ports.fill(&decl, None, &mut inbox)?;
                 step(
                     node,
                     &decl,
                     stage.phase,
-                    a.tick,
+                    k,
                     step_ns,
                     &mut inbox,
                     &mut out,
                     ports,
                     obs,
                 )?;
-                ack(&mut ack_out, decl.id, a.tick, step_ns)?;
+                ack(&mut ack_out, decl.id, k, step_ns, idle_flag(next, k, &out))?;
                 let trigger_lost = decl.inputs.last().map_or(0, |i| ports.lost(i.port));
                 obs.counters(trigger_lost, 0);
             }
@@ -312,9 +410,13 @@ pub fn run_owner<N: Node + ?Sized, O: Observer>(
             decl.id.name()
         );
     };
-    let mut ack_in = env
-        .bus
-        .subscriber_on_with_buffer::<LockstepAck>(before_act.name(), ACK_QUEUE)?;
+    let Some(mut ack_in) = AckMarker::open(env, act_index)? else {
+        bail!(
+            "{}: no ack subscriber for {}",
+            decl.id.name(),
+            before_act.name()
+        );
+    };
     let mut ack_rec = env
         .bus
         .subscriber_on_with_buffer::<LockstepAck>("recorder", ACK_QUEUE)?;
@@ -384,12 +486,12 @@ pub fn run_owner<N: Node + ?Sized, O: Observer>(
         }
         // Wait for the ack of tick k by the stage before acting.
         'ack: loop {
-            while let Some(a) = ack_in.receive()? {
-                if a.tick >= k {
+            while let Some(tick) = ack_in.next()? {
+                if tick >= k {
                     break 'ack;
                 }
             }
-            if !poll_wait(&ack_in, env, obs)? {
+            if !ack_in.wait(env, obs)? {
                 return Ok(false);
             }
         }
