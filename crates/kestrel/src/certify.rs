@@ -602,12 +602,55 @@ pub fn search_certificate(
         },
         ..SearchOptions::default()
     };
-    let out = cert::search(&inputs, &region(cfg), &opts, progress);
+    let out = search_parallel(&inputs, &region(cfg), &opts, progress);
     let inputs = out.certificate.as_ref().map_or(inputs, |c| BoundInputs {
         thrust_margin_n: c.thrust_margin_n,
         ..inputs
     });
     (out, inputs)
+}
+
+/// [`cert::search`] with its starts spread over the machine's cores (one thread each,
+/// before anything else runs): the same outcome as the serial search, since every start
+/// depends only on its own starting point and the results combine in start order.
+/// `progress(done, total)` is called as starts complete.
+pub fn search_parallel(
+    inputs: &BoundInputs,
+    region: &cert::Region,
+    opts: &SearchOptions,
+    progress: &mut dyn FnMut(usize, usize),
+) -> cert::SearchOutcome {
+    let plan = cert::SearchPlan::new(inputs, region, opts);
+    let n = plan.starts();
+    let threads = std::thread::available_parallelism()
+        .map_or(1, std::num::NonZeroUsize::get)
+        .clamp(1, n.max(1));
+    let mut results: Vec<Option<cert::StartResult>> = vec![None; n];
+    std::thread::scope(|sc| {
+        let (tx, rx) = std::sync::mpsc::channel();
+        for t in 0..threads {
+            let (tx, plan) = (tx.clone(), &plan);
+            sc.spawn(move || {
+                for i in (t..n).step_by(threads) {
+                    if tx.send((i, plan.run_start(inputs, region, i))).is_err() {
+                        return;
+                    }
+                }
+            });
+        }
+        drop(tx);
+        for (done, (i, r)) in rx.iter().enumerate() {
+            results[i] = Some(r);
+            progress(done + 1, n);
+        }
+    });
+    // Every start has reported (a panicking start ends the scope with its panic).
+    let results: Vec<cert::StartResult> = results
+        .into_iter()
+        .enumerate()
+        .map(|(i, r)| r.unwrap_or_else(|| plan.run_start(inputs, region, i)))
+        .collect();
+    plan.finish(inputs, region, &results)
 }
 
 /// Part 1b and the certificate itself (with the inputs at its εg).

@@ -193,6 +193,34 @@ fn full_report_is_consistent() {
 /// independent figure), which passes the independent check; re-checked here from the P and Q of
 /// the JSON report, and a perturbed P from the report is caught.
 #[test]
+fn parallel_certificate_search_equals_the_serial_one() {
+    // The search the gate runs (starts side by side) and the control crate's serial search
+    // find the same certificate with the same evaluations, for a free and a fixed margin.
+    use kestrel_control::stability::certificate::{SearchOptions, ThrustMargin, search};
+    for (file, margin) in [
+        ("config/paper.toml", ThrustMargin::Free),
+        ("config/x4flyer.toml", ThrustMargin::Free),
+        ("config/sitl.toml", ThrustMargin::Fixed),
+    ] {
+        let cfg = load(file);
+        let inputs = certify::bound_inputs(&cfg);
+        let region = certify::region(&cfg);
+        let opts = SearchOptions {
+            seed: 7,
+            thrust_margin: margin,
+            ..SearchOptions::default()
+        };
+        let mut seen = Vec::new();
+        let par = certify::search_parallel(&inputs, &region, &opts, &mut |d, n| seen.push((d, n)));
+        let ser = search(&inputs, &region, &opts, &mut |_, _| {});
+        assert_eq!(par, ser, "{file}");
+        assert!(par.evaluations > opts.starts * opts.iterations, "{file}");
+        let n = opts.starts;
+        assert_eq!(seen, (1..=n).map(|d| (d, n)).collect::<Vec<_>>(), "{file}");
+    }
+}
+
+#[test]
 fn certificate_covers_the_paper_initial_state() {
     use kestrel_control::stability::certificate::check;
     let paper = load("config/paper.toml");

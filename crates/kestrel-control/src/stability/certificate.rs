@@ -650,71 +650,150 @@ fn nelder_mead(
 /// parametrisation) and, with [`ThrustMargin::Free`], `εg`. Deterministic for given options;
 /// `progress(done, total)` is called after each start. The returned certificate is evaluated in
 /// full with [`evaluate_q3`] and holds (52)–(53); `None` when no start found a feasible point.
+///
+/// The starts are independent: [`SearchPlan`] runs them one by one (as here) or side by side,
+/// with the same outcome.
 pub fn search(
     inputs: &BoundInputs,
     region: &Region,
     opts: &SearchOptions,
     progress: &mut dyn FnMut(usize, usize),
 ) -> SearchOutcome {
-    let free_eg = opts.thrust_margin == ThrustMargin::Free;
-    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
-    let mut evaluations = 0usize;
-    let mut best_ratio = f64::MAX;
-    let mut best: Option<(Vec<f64>, f64)> = None;
-    // The configured εg as the starting point of the margin (logit of its fraction of m g).
-    let mg = inputs.mass_kg * inputs.gravity_mps2;
-    let frac = ((inputs.thrust_margin_n / mg - EG_FRACTION_RANGE.0)
-        / (EG_FRACTION_RANGE.1 - EG_FRACTION_RANGE.0))
-        .clamp(1e-6, 1.0 - 1e-6);
-    let t0 = (frac / (1.0 - frac)).ln();
-    let starts = opts.starts.max(1);
-    let l0_zero = region_l0(inputs, 0.0, region);
-    for s in 0..starts {
-        let mut x0: Vec<f64> = if s == 0 {
-            vec![0.0; 5]
-        } else {
-            (0..5).map(|_| rng.random_range(-4.0..4.0)).collect()
-        };
-        if free_eg {
-            x0.push(if s == 0 {
-                t0
-            } else {
-                t0 + rng.random_range(-2.0..2.0)
-            });
+    let plan = SearchPlan::new(inputs, region, opts);
+    let n = plan.starts();
+    let results: Vec<StartResult> = (0..n)
+        .map(|i| {
+            let r = plan.run_start(inputs, region, i);
+            progress(i + 1, n);
+            r
+        })
+        .collect();
+    plan.finish(inputs, region, &results)
+}
+
+/// The multi-start search of [`search`], split so that a caller may run the starts in any order
+/// or in parallel: the starting points are drawn up front from the seed, each start depends only
+/// on its own point, and [`SearchPlan::finish`] combines the results in start order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SearchPlan {
+    points: Vec<Vec<f64>>,
+    free_eg: bool,
+    l0_zero: f64,
+    iterations: usize,
+}
+
+/// What one start of a [`SearchPlan`] found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StartResult {
+    /// End point of the start (Cholesky parameters, then `εg`'s logit if searched).
+    x: Vec<f64>,
+    /// Objective there.
+    value: f64,
+    /// Smallest feasibility ratio met during the start.
+    best_ratio: f64,
+    /// Objective evaluations made.
+    evaluations: usize,
+}
+
+impl SearchPlan {
+    /// The starting points of `opts` (the first: `Q3 = I` and the inputs' `εg`).
+    pub fn new(inputs: &BoundInputs, region: &Region, opts: &SearchOptions) -> Self {
+        let free_eg = opts.thrust_margin == ThrustMargin::Free;
+        let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+        // The configured εg as the starting point of the margin (logit of its fraction of m g).
+        let mg = inputs.mass_kg * inputs.gravity_mps2;
+        let frac = ((inputs.thrust_margin_n / mg - EG_FRACTION_RANGE.0)
+            / (EG_FRACTION_RANGE.1 - EG_FRACTION_RANGE.0))
+            .clamp(1e-6, 1.0 - 1e-6);
+        let t0 = (frac / (1.0 - frac)).ln();
+        let points = (0..opts.starts.max(1))
+            .map(|s| {
+                let mut x0: Vec<f64> = if s == 0 {
+                    vec![0.0; 5]
+                } else {
+                    (0..5).map(|_| rng.random_range(-4.0..4.0)).collect()
+                };
+                if free_eg {
+                    x0.push(if s == 0 {
+                        t0
+                    } else {
+                        t0 + rng.random_range(-2.0..2.0)
+                    });
+                }
+                x0
+            })
+            .collect();
+        Self {
+            points,
+            free_eg,
+            l0_zero: region_l0(inputs, 0.0, region),
+            iterations: opts.iterations,
         }
+    }
+
+    /// Number of starts.
+    pub fn starts(&self) -> usize {
+        self.points.len()
+    }
+
+    /// Run start `i` (< [`SearchPlan::starts`]): Nelder–Mead from its point, then once more
+    /// from the end point with a small simplex (Nelder–Mead can stall).
+    pub fn run_start(&self, inputs: &BoundInputs, region: &Region, i: usize) -> StartResult {
+        let mut evaluations = 0usize;
+        let mut best_ratio = f64::MAX;
         let mut f = |x: &[f64]| {
             evaluations += 1;
-            let (v, r, _) = score(inputs, region, l0_zero, x, free_eg);
+            let (v, r, _) = score(inputs, region, self.l0_zero, x, self.free_eg);
             if r < best_ratio {
                 best_ratio = r;
             }
             v
         };
-        let (x, v) = nelder_mead(&mut f, &x0, 1.0, opts.iterations);
-        // Restart once from the end point with a small simplex (Nelder–Mead can stall).
-        let (x, v2) = nelder_mead(&mut f, &x, 0.1, opts.iterations / 2);
-        let v = v.max(v2);
-        if best.as_ref().is_none_or(|b| v > b.1) {
-            best = Some((x, v));
+        let x0 = self.points.get(i).map_or(&[][..], Vec::as_slice);
+        let (x, v) = nelder_mead(&mut f, x0, 1.0, self.iterations);
+        let (x, v2) = nelder_mead(&mut f, &x, 0.1, self.iterations / 2);
+        StartResult {
+            x,
+            value: v.max(v2),
+            best_ratio,
+            evaluations,
         }
-        progress(s + 1, starts);
     }
-    let certificate = best.and_then(|(x, _)| {
-        let (_, _, found) = score(inputs, region, l0_zero, &x, free_eg);
-        let (q3, eg) = found?;
-        let inp = BoundInputs {
-            thrust_margin_n: eg,
-            ..*inputs
-        };
-        evaluate_q3(&inp, &q3, region).filter(Certificate::holds)
-    });
-    if certificate.is_some() {
-        best_ratio = best_ratio.min(0.0);
-    }
-    SearchOutcome {
-        certificate,
-        best_ratio,
-        evaluations,
+
+    /// Combine the results of every start, in start order (the first of equal values wins).
+    pub fn finish(
+        &self,
+        inputs: &BoundInputs,
+        region: &Region,
+        results: &[StartResult],
+    ) -> SearchOutcome {
+        let mut best: Option<&StartResult> = None;
+        for r in results {
+            if best.is_none_or(|b| r.value > b.value) {
+                best = Some(r);
+            }
+        }
+        let mut best_ratio = results
+            .iter()
+            .map(|r| r.best_ratio)
+            .fold(f64::MAX, f64::min);
+        let certificate = best.and_then(|b| {
+            let (_, _, found) = score(inputs, region, self.l0_zero, &b.x, self.free_eg);
+            let (q3, eg) = found?;
+            let inp = BoundInputs {
+                thrust_margin_n: eg,
+                ..*inputs
+            };
+            evaluate_q3(&inp, &q3, region).filter(Certificate::holds)
+        });
+        if certificate.is_some() {
+            best_ratio = best_ratio.min(0.0);
+        }
+        SearchOutcome {
+            certificate,
+            best_ratio,
+            evaluations: results.iter().map(|r| r.evaluations).sum(),
+        }
     }
 }
 
