@@ -25,6 +25,10 @@
 //!   on the event as `event`.
 //! - `spin_yield`: poll without yielding for at most `--spin-us`, then as `yield`.
 //! - `spin`: poll without yielding or blocking (one core each while waiting).
+//! - `next_spin`: yield-poll until the process two before has passed this
+//!   round's token (so the one before holds it: this process is next), then
+//!   poll without yielding for at most `--spin-us`, then as `yield`. Only the
+//!   next process spins; the others yield their core to it and the holder.
 //!
 //! `--pin c0,c1,…` pins process i to CPU c_i (default: unpinned, as the
 //! stack runs).
@@ -52,6 +56,7 @@ enum Mech {
     SpinBlock,
     SpinYield,
     Spin,
+    NextSpin,
 }
 
 impl Mech {
@@ -62,7 +67,10 @@ impl Mech {
             "spin_block" => Mech::SpinBlock,
             "spin_yield" => Mech::SpinYield,
             "spin" => Mech::Spin,
-            other => panic!("--mech takes yield,event,spin_block,spin_yield,spin, not {other:?}"),
+            "next_spin" => Mech::NextSpin,
+            other => panic!(
+                "--mech takes yield,event,spin_block,spin_yield,spin,next_spin, not {other:?}"
+            ),
         }
     }
     fn name(self) -> &'static str {
@@ -72,6 +80,7 @@ impl Mech {
             Mech::SpinBlock => "spin_block",
             Mech::SpinYield => "spin_yield",
             Mech::Spin => "spin",
+            Mech::NextSpin => "next_spin",
         }
     }
     fn events(self) -> bool {
@@ -82,6 +91,10 @@ impl Mech {
 struct Stage {
     bus: Bus,
     sub: Subscriber<LockstepAck>,
+    /// `next_spin`: the acks of the process two before.
+    pre: Option<Subscriber<LockstepAck>>,
+    /// `next_spin`: the token expected next.
+    expect: u64,
     publ: Publisher<LockstepAck>,
     waiter: Option<Waiter>,
     mech: Mech,
@@ -100,6 +113,10 @@ impl Stage {
         let publ = bus
             .publisher_on::<LockstepAck>(&format!("stage{i}"))
             .expect("publisher");
+        let pre = (mech == Mech::NextSpin).then(|| {
+            bus.subscriber_on_with_buffer::<LockstepAck>(&format!("stage{}", (i + n - 2) % n), 64)
+                .expect("subscriber")
+        });
         let waiter = if mech.events() {
             let mut w = bus.waiter(WaitStrategy::Event).expect("waiter");
             w.attach(&sub).expect("attach");
@@ -110,6 +127,8 @@ impl Stage {
         Stage {
             bus,
             sub,
+            pre,
+            expect: 0,
             publ,
             waiter,
             mech,
@@ -121,9 +140,25 @@ impl Stage {
     fn wait(&mut self) -> Option<u64> {
         loop {
             if let Some(a) = self.sub.receive().expect("receive") {
+                self.expect = a.tick.saturating_add(1);
                 return Some(a.tick);
             }
             match self.mech {
+                Mech::NextSpin => {
+                    let pre = self.pre.as_mut().expect("pre subscriber");
+                    let mut next = false;
+                    while !next && !self.sub.has_samples().expect("queue") {
+                        while let Some(a) = pre.receive().expect("receive") {
+                            next |= a.tick >= self.expect;
+                        }
+                        if !next {
+                            std::thread::yield_now();
+                        }
+                    }
+                    if !self.spin() {
+                        std::thread::yield_now();
+                    }
+                }
                 Mech::Yield => std::thread::yield_now(),
                 Mech::Spin => std::hint::spin_loop(),
                 Mech::Event => {
@@ -292,6 +327,7 @@ fn run(mech: Mech, n: usize, ticks: u64, spin_ns: u64, pins: &str) {
     let mut wall_ns = 0u64;
     for k in 0..WARMUP + ticks {
         let start = kestrel_bus::now_ns();
+        s.expect = k;
         s.pass(k);
         let got = s.wait().expect("terminated");
         assert_eq!(got, k, "token out of order");
@@ -349,7 +385,7 @@ fn main() {
         get("--spin-us").map_or(20, |s| s.parse::<u64>().expect("--spin-us US")) * 1000;
     let pins = get("--pin").unwrap_or_default();
     let mechs: Vec<Mech> = get("--mech")
-        .unwrap_or_else(|| "yield,event,spin_block,spin_yield,spin".into())
+        .unwrap_or_else(|| "yield,event,spin_block,spin_yield,spin,next_spin".into())
         .split(',')
         .map(Mech::parse)
         .collect();
