@@ -33,8 +33,8 @@ use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
-use kestrel_bus::baseline::{RawEndpoint, RawError, RawSide};
-use kestrel_bus::msg::{Header, ImuSample};
+use kestrel_bus::baseline::{RawAttitudeSide, RawEndpoint, RawError, RawSide};
+use kestrel_bus::msg::{ActuatorCommand, Header, ImuSample, mode};
 use kestrel_bus::{Bus, BusOptions, WaitStrategy};
 use kestrel_rt::{Pacer, RtSettings, monotonic_ns};
 
@@ -45,12 +45,16 @@ pub const MESSAGE_BYTES: usize = core::mem::size_of::<ImuSample>();
 
 /// Sequence number that tells the peer to exit.
 const STOP_SEQ: u64 = u64::MAX;
+/// On the stack's topics (same-load baseline) the stop message is an
+/// `ImuSample` with the next sequence number (the recorder counts no gap)
+/// and this value in `reserved`.
+pub(crate) const STOP_MARK: u32 = 0x5354_4f50;
 /// How long the peer blocks per receive before checking on its parent, ns.
 const PEER_POLL_NS: u64 = 200_000_000;
 /// How long the parent waits for the peer to exit after the stop message.
-const PEER_EXIT_GRACE: Duration = Duration::from_secs(2);
+pub(crate) const PEER_EXIT_GRACE: Duration = Duration::from_secs(2);
 
-static NEXT_ID: AtomicU64 = AtomicU64::new(0);
+pub(crate) static NEXT_ID: AtomicU64 = AtomicU64::new(0);
 
 /// The transport of a baseline.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
@@ -241,22 +245,30 @@ pub enum BaselineError {
     /// A raw iceoryx2 operation failed.
     #[error(transparent)]
     Raw(#[from] RawError),
+    /// A typed Kestrel publisher (the same-load baseline's truths) failed.
+    #[error("cannot publish on topic {topic:?}: {reason}")]
+    Publish {
+        /// The topic.
+        topic: &'static str,
+        /// Kestrel's error.
+        reason: String,
+    },
     /// A histogram error.
     #[error(transparent)]
     Histogram(#[from] HistogramError),
 }
 
-fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> BaselineError {
+pub(crate) fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> BaselineError {
     let what = what.into();
     move |source| BaselineError::Io { what, source }
 }
 
 /// What crosses the link.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct Wire {
-    seq: u64,
-    sent_ns: u64,
-    peer_ns: u64,
+pub(crate) struct Wire {
+    pub(crate) seq: u64,
+    pub(crate) sent_ns: u64,
+    pub(crate) peer_ns: u64,
 }
 
 fn encode(w: &Wire, buf: &mut [u8; MESSAGE_BYTES]) {
@@ -325,6 +337,33 @@ enum Link {
     },
     /// Boxed: the iceoryx2 ports are large (set-up only, not per message).
     Iceoryx2(Box<IceLink>),
+    /// attitude's stand-in on the stack's own topics (same-load baseline):
+    /// `ImuSample` in, `ActuatorCommand` out.
+    StackAttitude(Box<StackPeerLink>),
+}
+
+struct StackPeerLink {
+    // Field order: the endpoint drops before the node it was made from.
+    ep: RawAttitudeSide,
+    _bus: Bus,
+}
+
+/// The answer of attitude's stand-in to an `ImuSample` (`w.seq`, stamped
+/// `w.sent_ns`) received at `w.peer_ns`: an armed command stamped with its
+/// publish (= receive) time that names the sample it answers, the way
+/// attitude's commands do (`header.source_*`), with the same sequence number.
+pub(crate) fn stand_in_command(w: &Wire) -> ActuatorCommand {
+    ActuatorCommand {
+        header: Header {
+            stamp_ns: w.peer_ns,
+            seq: w.seq,
+            source_stamp_ns: w.sent_ns,
+            source_seq: w.seq,
+        },
+        armed: 1,
+        mode: mode::NORMAL,
+        ..ActuatorCommand::default()
+    }
 }
 
 struct IceLink {
@@ -353,6 +392,7 @@ impl Link {
                 };
                 Ok(ice.ep.send(&m)?)
             }
+            Link::StackAttitude(l) => Ok(l.ep.send(&stand_in_command(w))?),
         }
     }
 
@@ -397,6 +437,25 @@ impl Link {
                 }
                 ice.ep.wait(deadline_ns - now)?;
             },
+            Link::StackAttitude(l) => loop {
+                if let Some(m) = l.ep.try_receive()? {
+                    let seq = if m.reserved == STOP_MARK {
+                        STOP_SEQ
+                    } else {
+                        m.header.seq
+                    };
+                    return Ok(Some(Wire {
+                        seq,
+                        sent_ns: m.header.stamp_ns,
+                        peer_ns: 0,
+                    }));
+                }
+                let now = monotonic_ns();
+                if now >= deadline_ns {
+                    return Ok(None);
+                }
+                l.ep.wait(deadline_ns - now)?;
+            },
         }
     }
 }
@@ -410,7 +469,7 @@ impl Drop for TempDir {
 }
 
 /// Kills (if still running) and reaps the peer on drop.
-struct PeerGuard(Child);
+pub(crate) struct PeerGuard(pub(crate) Child);
 impl Drop for PeerGuard {
     fn drop(&mut self) {
         if !matches!(self.0.try_wait(), Ok(Some(_))) {
@@ -420,7 +479,7 @@ impl Drop for PeerGuard {
     }
 }
 
-fn config_err(field: &'static str, value: impl ToString, allowed: &'static str) -> BaselineError {
+pub(crate) fn config_err(field: &'static str, value: impl ToString, allowed: &'static str) -> BaselineError {
     BaselineError::Config {
         field,
         value: value.to_string(),
@@ -468,7 +527,7 @@ pub fn run_baseline(
     })
 }
 
-fn rt_args(rt: &RtSettings) -> Vec<String> {
+pub(crate) fn rt_args(rt: &RtSettings) -> Vec<String> {
     let mut a = Vec::new();
     if let Some(p) = rt.rt_priority {
         a.extend(["--rt-priority".to_string(), p.to_string()]);
@@ -735,13 +794,13 @@ fn path_arg(p: &Path) -> Result<String, BaselineError> {
     })
 }
 
-struct Ready {
-    port: u16,
-    rt_applied: bool,
+pub(crate) struct Ready {
+    pub(crate) port: u16,
+    pub(crate) rt_applied: bool,
 }
 
 /// `ready port=<u16> rt_applied=<0|1>`
-fn parse_ready(line: &str) -> Option<Ready> {
+pub(crate) fn parse_ready(line: &str) -> Option<Ready> {
     let mut it = line.split_whitespace();
     if it.next()? != "ready" {
         return None;
@@ -764,7 +823,10 @@ fn parse_ready(line: &str) -> Option<Ready> {
 /// `args` are the options after the program and its prefix arguments
 /// (`--transport iceoryx2|uds|udp --wait block|poll` plus
 /// `--instance NAME` | `--parent-path P --peer-path Q` | `--parent-port N`,
-/// and optionally `--rt-priority P --cpu N --mlockall`). Prints one
+/// and optionally `--rt-priority P --cpu N --mlockall`; with iceoryx2 also
+/// `--stack-topics` — attitude's stand-in of the same-load baseline, on the
+/// instance's own `imu` / `actuator_command` topics
+/// ([`crate::loaded`]) — and `--root-dir DIR`, the instance's bus root). Prints one
 /// `ready ...` line on stdout, then echoes messages until the stop message,
 /// SIGINT/SIGTERM, or its parent going away. Never returns early on a lost
 /// message; returns `Err` on bad arguments or a broken link.
@@ -773,6 +835,7 @@ pub fn peer_main(args: &[String]) -> Result<(), BaselineError> {
     let mut wait = None;
     let mut rt = RtSettings::default();
     let (mut instance, mut parent_path, mut peer_path, mut parent_port) = (None, None, None, None);
+    let (mut stack_topics, mut root_dir) = (false, None);
     let mut it = args.iter();
     while let Some(a) = it.next() {
         let mut val = || {
@@ -800,6 +863,8 @@ pub fn peer_main(args: &[String]) -> Result<(), BaselineError> {
             }
             "--mlockall" => rt.mlockall = true,
             "--instance" => instance = Some(val()?),
+            "--stack-topics" => stack_topics = true,
+            "--root-dir" => root_dir = Some(PathBuf::from(val()?)),
             "--parent-path" => parent_path = Some(PathBuf::from(val()?)),
             "--peer-path" => peer_path = Some(PathBuf::from(val()?)),
             "--parent-port" => {
@@ -812,6 +877,11 @@ pub fn peer_main(args: &[String]) -> Result<(), BaselineError> {
     let missing = |what: &str| BaselineError::Args(format!("missing {what}"));
     let transport = transport.ok_or_else(|| missing("--transport"))?;
     let wait = wait.ok_or_else(|| missing("--wait"))?;
+    if stack_topics && transport != Transport::Iceoryx2 {
+        return Err(BaselineError::Args(
+            "--stack-topics needs --transport iceoryx2".into(),
+        ));
+    }
     let parent = std::os::unix::process::parent_id();
     kestrel_rt::set_parent_death_signal(kestrel_rt::SIGKILL)
         .map_err(io("prctl(PR_SET_PDEATHSIG)"))?;
@@ -826,9 +896,21 @@ pub fn peer_main(args: &[String]) -> Result<(), BaselineError> {
         Transport::Iceoryx2 => {
             let instance = instance.ok_or_else(|| missing("--instance"))?;
             let events = wait == BaselineWait::Block;
-            let bus = Bus::open(&BusOptions::new(instance, "bench_peer").with_events(events))?;
-            let ep = RawEndpoint::open(&bus, RawSide::Pong, events)?;
-            (Link::Iceoryx2(Box::new(IceLink { ep, _bus: bus })), 0)
+            let mut opts = BusOptions::new(instance, "bench_peer").with_events(events);
+            if let Some(d) = root_dir {
+                opts = opts.with_root_dir(d);
+            }
+            let bus = Bus::open(&opts)?;
+            if stack_topics {
+                let ep = RawAttitudeSide::open(&bus, events)?;
+                (
+                    Link::StackAttitude(Box::new(StackPeerLink { ep, _bus: bus })),
+                    0,
+                )
+            } else {
+                let ep = RawEndpoint::open(&bus, RawSide::Pong, events)?;
+                (Link::Iceoryx2(Box::new(IceLink { ep, _bus: bus })), 0)
+            }
         }
         Transport::Uds => {
             let theirs = parent_path.ok_or_else(|| missing("--parent-path"))?;

@@ -11,6 +11,9 @@
 //! - [`baseline`]: raw iceoryx2, Unix-domain-socket and UDP ping-pong between
 //!   two real processes with `ImuSample`-sized messages at a paced rate,
 //!   one-hop and two-hop histograms; [`peer_main`] is the peer's entry point.
+//! - [`loaded`]: the same-load baseline, a raw iceoryx2 ping-pong on the
+//!   stack's own `imu` / `actuator_command` topics in place of io and
+//!   attitude while the rest of a stack flight runs as usual.
 //! - [`BenchPlan`]: duration, rates, wait strategies, RT, CPUs, priority.
 //! - [`BenchReport`]: terminal table, ratio/goal lines and the
 //!   `kestrel.bench.v1` JSON (keys documented in [`report`]).
@@ -24,6 +27,7 @@
 
 pub mod baseline;
 pub mod histogram;
+pub mod loaded;
 pub mod plan;
 pub mod plot;
 pub mod progress;
@@ -37,6 +41,7 @@ pub use baseline::{
     Transport, baseline_key, peer_main, run_baseline, run_baselines,
 };
 pub use histogram::{HistogramError, HistogramSet, LatencyHistogram, LatencySummary};
+pub use loaded::{LoadedConfig, LoadedResult, REPLY_BYTES, run_loaded_baseline};
 pub use plan::{BenchPlan, PlanError, RtChoice, RunSpec, wait_key};
 pub use plot::{PlotError, plot_percentiles, write_plots};
 pub use progress::Progress;

@@ -23,7 +23,8 @@
 //!                    "one_hop": SUMMARY, "two_hop": SUMMARY, "rt": "...", "peer_rt_applied": bool,
 //!                    "interrupted": bool } },
 //!   "loaded_baselines": { "<run key>" (event runs): { "baseline": { same keys as a baseline },
-//!                                                   "inside_flight": bool } },
+//!                                                   "inside_flight": bool, "reply_bytes",
+//!                                                   "processes": [names], "logged": { topic: count } } },
 //!   "timer": { "period_ns", "timer_slack_ns", "lateness": SUMMARY, "spin_margin_us",
 //!              "margin_rule" } | null,
 //!   "ratios": { "<run key>.<name>": { "numerator", "denominator", "statistic": "p50",
@@ -164,13 +165,43 @@ impl From<&BaselineResult> for BaselineReport {
     }
 }
 
-/// A baseline measured under the stack's load.
+/// A baseline measured under the stack's load: a raw iceoryx2 ping-pong in
+/// place of io and attitude, on their topics, while the rest of a stack
+/// flight (vision, guidance, telemetry if configured, the launcher's
+/// recorder) runs as usual ([`crate::loaded`]).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LoadedBaseline {
-    /// The ping-pong's figures.
+    /// The ping-pong's figures (`message_bytes`: the `ImuSample` out).
     pub baseline: BaselineReport,
-    /// Its measured window lay entirely inside the stack's flight.
+    /// Its measured window lay entirely inside the other processes' running
+    /// window: vision's poses and guidance's setpoints were logged before
+    /// and after it.
     pub inside_flight: bool,
+    /// Size of the answer (an `ActuatorCommand`), bytes.
+    #[serde(default)]
+    pub reply_bytes: usize,
+    /// The processes the launcher ran alongside (its `processes.json`), e.g.
+    /// `["guidance", "vision"]`: never io or attitude.
+    #[serde(default)]
+    pub processes: Vec<String>,
+    /// Messages per topic in that flight's log (`"imu"`, `"actuator_command"`,
+    /// `"plant_truth"`, `"pose"`, `"attitude_setpoint"`, …).
+    #[serde(default)]
+    pub logged: BTreeMap<String, u64>,
+}
+
+impl LoadedBaseline {
+    /// The entry of `b` (`inside_flight` as measured), with no process or
+    /// log details.
+    pub fn new(b: &BaselineResult, inside_flight: bool) -> Self {
+        Self {
+            baseline: BaselineReport::from(b),
+            inside_flight,
+            reply_bytes: crate::loaded::REPLY_BYTES,
+            processes: Vec::new(),
+            logged: BTreeMap::new(),
+        }
+    }
 }
 
 /// A ratio of two p50 figures.
@@ -218,9 +249,10 @@ pub struct BenchReport {
     pub runs: Vec<RunReport>,
     /// Baselines by `"<transport>.<wait>"`.
     pub baselines: BTreeMap<String, BaselineReport>,
-    /// Same-load baselines by run key: a raw iceoryx2 ping-pong (same
-    /// message size, rate and wait as the run) measured while the same stack
-    /// configuration flew once more ([`BenchReport::add_loaded_baseline`]).
+    /// Same-load baselines by run key: a raw iceoryx2 ping-pong (the stack's
+    /// messages, rates and wait) in place of io and attitude while the rest
+    /// of the run's configuration flew once more
+    /// ([`BenchReport::add_loaded_baseline`]).
     #[serde(default)]
     pub loaded_baselines: BTreeMap<String, LoadedBaseline>,
     /// Timer lateness measured before the runs and the scheduled spin's
@@ -262,17 +294,10 @@ impl BenchReport {
         r
     }
 
-    /// Add the same-load baseline of run `run_key` (`inside_flight`: its
-    /// measured window lay inside the stack's flight) and recompute the
+    /// Add the same-load baseline `l` of run `run_key` and recompute the
     /// ratios and goals.
-    pub fn add_loaded_baseline(&mut self, run_key: &str, b: &BaselineResult, inside_flight: bool) {
-        self.loaded_baselines.insert(
-            run_key.to_string(),
-            LoadedBaseline {
-                baseline: BaselineReport::from(b),
-                inside_flight,
-            },
-        );
+    pub fn add_loaded_baseline(&mut self, run_key: &str, l: LoadedBaseline) {
+        self.loaded_baselines.insert(run_key.to_string(), l);
         self.compute();
     }
 
@@ -573,7 +598,7 @@ impl BenchReport {
         if !self.loaded_baselines.is_empty() {
             let _ = writeln!(
                 out,
-                "== Same-load baselines (raw ping-pong while the stack flies) =="
+                "== Same-load baselines (raw iceoryx2 ping-pong on the imu / actuator_command topics in place of io and attitude; the rest of the flight as usual) =="
             );
             let names: Vec<(String, &LatencySummary)> = self
                 .loaded_baselines
@@ -591,10 +616,24 @@ impl BenchReport {
                 names.iter().map(|(k, v)| (k.as_str(), *v)).collect();
             out.push_str(&format_table(&rows));
             for (k, l) in &self.loaded_baselines {
+                if !l.processes.is_empty() {
+                    let n = |t: &str| l.logged.get(t).copied().unwrap_or(0);
+                    let _ = writeln!(
+                        out,
+                        "  loaded.{k}: alongside {} and the recorder ({} poses, {} attitude setpoints, {} IMU samples, {} commands logged); {} B out, {} B back",
+                        l.processes.join(", "),
+                        n("pose"),
+                        n("attitude_setpoint"),
+                        n("imu"),
+                        n("actuator_command"),
+                        l.baseline.message_bytes,
+                        l.reply_bytes
+                    );
+                }
                 if !l.inside_flight {
                     let _ = writeln!(
                         out,
-                        "  loaded.{k}: WARNING the measured window was not entirely inside the flight"
+                        "  loaded.{k}: WARNING the measured window was not entirely inside the other processes' running window"
                     );
                 }
             }

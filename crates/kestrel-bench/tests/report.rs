@@ -7,7 +7,8 @@ use std::collections::BTreeMap;
 use approx::assert_relative_eq;
 use kestrel_bench::{
     BaselineConfig, BaselineWait, BenchPlan, BenchReport, HistogramSet, HopId, HopRecorder,
-    LatencyHistogram, LoopCounters, PeerCommand, RtInfo, RunReport, RunSpec, SCHEMA, Transport,
+    LatencyHistogram, LoadedBaseline, LoopCounters, PeerCommand, RtInfo, RunReport, RunSpec, SCHEMA,
+    Transport,
     plot_percentiles, run_baseline,
 };
 use kestrel_bus::WaitStrategy;
@@ -75,10 +76,26 @@ fn json_has_every_documented_key_and_ratios_are_right() {
     let b = baselines();
     let mut report = BenchReport::new(BenchPlan::default(), vec![fake_run()], &b);
     // The same-load baseline (here: the raw iceoryx2 one) adds p50 and p99 ratios and goals.
-    report.add_loaded_baseline("poll", &b[0], true);
+    let mut entry = LoadedBaseline::new(&b[0], true);
+    entry.processes = vec!["guidance".into(), "vision".into()];
+    entry.logged.insert("pose".into(), 7);
+    report.add_loaded_baseline("poll", entry);
     let v: serde_json::Value = serde_json::from_str(&report.to_json().unwrap()).unwrap();
     let l = &v["loaded_baselines"]["poll"];
     assert_eq!(l["inside_flight"], true);
+    assert_eq!(l["processes"], serde_json::json!(["guidance", "vision"]));
+    assert_eq!(l["logged"]["pose"], 7);
+    assert_eq!(
+        l["reply_bytes"].as_u64(),
+        Some(core::mem::size_of::<kestrel_bus::msg::ActuatorCommand>() as u64)
+    );
+    assert!(
+        report
+            .to_terminal()
+            .contains("loaded.poll: alongside guidance, vision and the recorder (7 poses"),
+        "{}",
+        report.to_terminal()
+    );
     let lp50 = l["baseline"]["two_hop"]["p50_ns"].as_f64().unwrap();
     let r = &v["ratios"]["poll.sensor_to_motor_vs_loaded_iceoryx2_two_hop"];
     assert_eq!(r["statistic"], "p50");

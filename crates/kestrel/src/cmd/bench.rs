@@ -187,17 +187,65 @@ fn run_config(
     Ok(toml::to_string(&t)?)
 }
 
-/// Extra flight time of a loaded-baseline run, s: covers the stack's start-up
-/// (processes starting, the vehicle held on the stand until armed) so the
-/// ping-pong's measured window lies inside the flight.
+/// Warm-up of a same-load baseline beyond the plan's, s: covers the start of
+/// vision and guidance (spawned by the launcher while io's stand-in already
+/// publishes truths) so the measured window lies inside their running window.
 const LOADED_EXTRA_S: f64 = 2.0;
+/// Truths published after the measured window, ns: the other processes
+/// demonstrably run past it (poses are captured 30 ms before they appear).
+const LOADED_TAIL_NS: u64 = 200_000_000;
+/// Flight duration beyond the baseline's, s: the launcher ends the flight
+/// when the bench says so, this is only the fall-back end.
+const LOADED_SLACK_S: f64 = 3.0;
+/// Bus node name of io's stand-in.
+const LOADED_NODE: &str = "bench_io";
 
-/// Fly the stack of run `spec` once more (into `OUT/<run>.loaded/`, its own
-/// figures not reported) while a raw iceoryx2 ping-pong with the same
-/// message size, rate and wait (`BaselineWait::for_strategy`) runs between
-/// this process and a peer: the baseline under the stack's load. Returns
-/// the baseline and whether its measured window lay inside the stack's
-/// flight (from io's stage log).
+/// The vehicle hovering level at the configured setpoint (yaw ψd, hover
+/// thrust m g on four equal rotors), armed: what io's stand-in publishes.
+fn hover_truth(cfg: &kestrel_config::StackConfig) -> kestrel_bus::msg::PlantTruth {
+    let sp = cfg.setpoint_m();
+    let half = 0.5 * cfg.guidance.yaw_deg.to_radians();
+    let thrust = cfg.vehicle.mass_kg * cfg.vehicle.gravity_mps2;
+    kestrel_bus::msg::PlantTruth {
+        position_m: [sp.x, sp.y, sp.z],
+        quaternion_wxyz: [half.cos(), 0.0, 0.0, half.sin()],
+        applied_thrust_n: thrust,
+        rotor_thrust_n: [thrust / 4.0; 4],
+        armed: 1,
+        ..kestrel_bus::msg::PlantTruth::default()
+    }
+}
+
+/// The IMU sample of [`hover_truth`]: attitude, zero rates, specific force
+/// −g e3 in the body frame.
+fn hover_imu(truth: &kestrel_bus::msg::PlantTruth, g: f64) -> kestrel_bus::msg::ImuSample {
+    use kestrel_bus::msg::imu_fields;
+    kestrel_bus::msg::ImuSample {
+        quaternion_wxyz: truth.quaternion_wxyz,
+        specific_force_mps2: [0.0, 0.0, -g],
+        fields_updated: imu_fields::ATTITUDE | imu_fields::GYRO | imu_fields::ACCEL,
+        ..kestrel_bus::msg::ImuSample::default()
+    }
+}
+
+/// What a same-load baseline run produced.
+struct Loaded {
+    result: kestrel_bench::LoadedResult,
+    /// The report's entry.
+    entry: kestrel_bench::LoadedBaseline,
+}
+
+/// The same-load baseline of run `spec` (see [`kestrel_bench::loaded`]):
+/// the launcher flies the run's configuration once more (into
+/// `OUT/<run>.loaded/`) with everything but io and attitude
+/// (`--bench-without-io-attitude`), while a raw iceoryx2 ping-pong with the
+/// stack's message sizes, rates and wait (`BaselineWait::for_strategy`)
+/// stands in for them on their topics: io's stand-in in a thread of this
+/// process, publishing the plant truths vision and guidance need, and
+/// attitude's in a peer process. The bench ends the flight when the
+/// ping-pong is done. Whether its measured window lay inside the other
+/// processes' running window comes from the flight log (first and last
+/// pose and attitude setpoint).
 fn run_loaded(
     out: &Path,
     base: &toml::Table,
@@ -205,51 +253,100 @@ fn run_loaded(
     spec: RunSpec,
     index: usize,
     peer: &PeerCommand,
-) -> anyhow::Result<(kestrel_bench::BaselineResult, bool)> {
-    let rt = spec.rt;
-    let cfg = kestrel_bench::BaselineConfig {
-        transport: kestrel_bench::Transport::Iceoryx2,
+) -> anyhow::Result<Loaded> {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let key = format!("{}.loaded", spec.key());
+    let extra_s = LOADED_EXTRA_S + LOADED_TAIL_NS as f64 * 1e-9 + LOADED_SLACK_S;
+    let (dir, cfg_path) = write_run_config(out, &key, base, plan, spec, index, extra_s)?;
+    let cfg = load_config(&cfg_path, None, Some(TimingArg::Realtime), None)?;
+    let truth = hover_truth(&cfg);
+    let lcfg = kestrel_bench::LoadedConfig {
         wait: kestrel_bench::BaselineWait::for_strategy(spec.wait_strategy),
-        rate_hz: plan.imu_rate_hz,
+        bus: crate::process::bus_options(&cfg, LOADED_NODE),
+        plant_period_ns: cfg.step_ns(),
+        imu_period_ticks: cfg.imu_period_ticks().max(1),
         samples: plan.samples(),
         warmup: ((plan.warmup_s + LOADED_EXTRA_S) * plan.imu_rate_hz).round() as u64,
-        parent_rt: plan.rt_settings(rt, 0),
-        peer_rt: plan.rt_settings(rt, 1),
+        tail_ns: LOADED_TAIL_NS,
+        receipt_guard_ns: crate::driver::realtime::RECEIPT_GUARD_NS,
+        truth,
+        imu: hover_imu(&truth, cfg.vehicle.gravity_mps2),
+        parent_rt: plan.rt_settings(spec.rt, 0),
+        peer_rt: plan.rt_settings(spec.rt, 1),
         peer: peer.clone(),
     };
-    let key = format!("{}.loaded", spec.key());
-    let (r, window) = std::thread::scope(|sc| {
+    let stop = Arc::new(AtomicBool::new(false));
+    let abort = AtomicBool::new(false);
+    let (r, flown) = std::thread::scope(|sc| {
         let h = sc.spawn(|| {
-            let r = kestrel_bench::run_baseline(&cfg, &mut |_, _| {});
-            let end = kestrel_bus::now_ns();
-            let measured_ns = (plan.duration_s * 1e9) as u64;
-            (r, (end.saturating_sub(measured_ns), end))
+            let r = kestrel_bench::run_loaded_baseline(&lcfg, &abort);
+            // Done (or failed): the launcher ends the flight.
+            stop.store(true, Ordering::Relaxed);
+            r
         });
-        let stack = run_stack_in(out, &key, base, plan, spec, index, LOADED_EXTRA_S);
-        let (r, window) = h
+        let flown = fly_in(&dir, &key, &cfg_path, plan, true, Some(stop.clone()));
+        abort.store(true, Ordering::Relaxed);
+        let r = h
             .join()
-            .map_err(|_| anyhow::anyhow!("the loaded baseline's thread panicked"))?;
-        stack?;
-        anyhow::Ok((r, window))
-    })?;
-    let r = r.context("loaded baseline")?;
-    let rows = kestrel_bench::stages::read_csv::<5>(
-        &out.join(&key)
-            .join("hist")
-            .join(kestrel_bench::stages::stage_file("io")),
-    )?
-    .map(|(rows, _)| rows)
-    .unwrap_or_default();
-    let covered = match (rows.first(), rows.last()) {
-        (Some(a), Some(b)) => a[4] <= window.0 && b[4] >= window.1,
-        _ => false,
+            .map_err(|_| anyhow::anyhow!("the same-load baseline's thread panicked"));
+        (r, flown)
+    });
+    flown.with_context(|| format!("the flight of {key}"))?;
+    let result = r?.context("same-load baseline")?;
+    let flight = dir.join("flight");
+    let processes = flown_processes(&flight)?;
+    let log = kestrel_recorder::read_mcap_log(flight.join("flight.mcap"))
+        .with_context(|| format!("cannot read the flight log of {key}"))?;
+    let mut logged = std::collections::BTreeMap::<String, u64>::new();
+    let mut span = std::collections::BTreeMap::<&str, (u64, u64)>::new();
+    for m in &log.messages {
+        *logged.entry(m.topic.trim_start_matches('/').to_string()).or_default() += 1;
+        for t in ["/pose", "/attitude_setpoint"] {
+            if m.topic == t {
+                let e = span.entry(t).or_insert((m.log_time_ns, m.log_time_ns));
+                e.0 = e.0.min(m.log_time_ns);
+                e.1 = e.1.max(m.log_time_ns);
+            }
+        }
+    }
+    let covered = match result.window_ns {
+        Some((a, b)) => {
+            ["/pose", "/attitude_setpoint"]
+                .iter()
+                .all(|t| span.get(t).is_some_and(|s| s.0 <= a && s.1 >= b))
+        }
+        None => false,
     };
     if !covered {
         eprintln!(
-            "kestrel bench: run {key}: the loaded baseline's measured window was not entirely inside the stack's flight"
+            "kestrel bench: run {key}: the same-load baseline's measured window was not entirely inside vision's and guidance's output (poses and setpoints logged before and after it)"
         );
     }
-    Ok((r, covered))
+    let entry = kestrel_bench::LoadedBaseline {
+        baseline: kestrel_bench::BaselineReport::from(&result.baseline),
+        inside_flight: covered,
+        reply_bytes: kestrel_bench::REPLY_BYTES,
+        processes,
+        logged,
+    };
+    Ok(Loaded { result, entry })
+}
+
+/// The processes of a flight (names from its `processes.json`).
+fn flown_processes(flight: &Path) -> anyhow::Result<Vec<String>> {
+    let path = flight.join("processes.json");
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("cannot parse {}", path.display()))?;
+    Ok(v.as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|p| p["name"].as_str().map(str::to_string))
+                .collect()
+        })
+        .unwrap_or_default())
 }
 
 /// Run one stack run; returns its report and histograms.
@@ -260,11 +357,13 @@ fn run_stack(
     spec: RunSpec,
     index: usize,
 ) -> anyhow::Result<(RunReport, HistogramSet)> {
-    run_stack_in(out, &spec.key(), base, plan, spec, index, 0.0)
+    run_stack_in(out, &spec.key(), base, plan, spec, index)
 }
 
-/// [`run_stack`] into `OUT/<key>/`, flying `extra_s` s longer.
-fn run_stack_in(
+/// Write run `spec`'s configuration (flying `extra_s` s longer) to
+/// `OUT/<key>/config.toml` and validate it; returns the run directory and
+/// the file.
+fn write_run_config(
     out: &Path,
     key: &str,
     base: &toml::Table,
@@ -272,9 +371,8 @@ fn run_stack_in(
     spec: RunSpec,
     index: usize,
     extra_s: f64,
-) -> anyhow::Result<(RunReport, HistogramSet)> {
-    let key = key.to_string();
-    let dir = out.join(&key);
+) -> anyhow::Result<(PathBuf, PathBuf)> {
+    let dir = out.join(key);
     let hist = dir.join("hist");
     std::fs::create_dir_all(&hist).with_context(|| format!("cannot create {}", hist.display()))?;
     let instance = format!("kbench-{}-{index}", std::process::id());
@@ -283,31 +381,65 @@ fn run_stack_in(
         .with_context(|| format!("cannot write {}", cfg_path.display()))?;
     // Validate before starting anything (a bad rate is a configuration error).
     load_config(&cfg_path, None, Some(TimingArg::Realtime), None)?;
+    Ok((dir, cfg_path))
+}
+
+/// Fly `cfg_path` through the launcher into `dir/flight/`, the processes
+/// recording into `dir/hist/`; `without_io_attitude`: the same-load
+/// baseline's flight, ended by `stop`.
+fn fly_in(
+    dir: &Path,
+    key: &str,
+    cfg_path: &Path,
+    plan: &BenchPlan,
+    without_io_attitude: bool,
+    stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+) -> anyhow::Result<()> {
+    let hist = dir.join("hist");
     let flight = dir.join("flight");
-    let argv: Vec<std::ffi::OsString> = vec![
+    let mut argv: Vec<std::ffi::OsString> = vec![
         "fly".into(),
         "--config".into(),
-        cfg_path.clone().into_os_string(),
+        cfg_path.as_os_str().to_owned(),
         "--out".into(),
         flight.into_os_string(),
         "--no-plot".into(),
         "--bench-dir".into(),
-        hist.clone().into_os_string(),
+        hist.into_os_string(),
         "--bench-warmup-s".into(),
         format!("{:?}", plan.warmup_s).into(),
     ];
-    let fly_args = {
+    if without_io_attitude {
+        argv.push("--bench-without-io-attitude".into());
+    }
+    let mut fly_args = {
         use clap::{Args, FromArgMatches};
         let m = crate::cmd::fly::FlyArgs::augment_args(clap::Command::new("fly"))
             .try_get_matches_from(argv)
             .context("internal: cannot build the fly arguments")?;
         crate::cmd::fly::FlyArgs::from_arg_matches(&m)?
     };
+    fly_args.bench_stop = stop;
     eprintln!(
         "kestrel bench: run {key} ({} s + {} s warm-up)",
         plan.duration_s, plan.warmup_s
     );
     crate::cmd::fly::run(&fly_args).with_context(|| format!("bench run {key}"))?;
+    Ok(())
+}
+
+/// [`run_stack`] into `OUT/<key>/`.
+fn run_stack_in(
+    out: &Path,
+    key: &str,
+    base: &toml::Table,
+    plan: &BenchPlan,
+    spec: RunSpec,
+    index: usize,
+) -> anyhow::Result<(RunReport, HistogramSet)> {
+    let (dir, cfg_path) = write_run_config(out, key, base, plan, spec, index, 0.0)?;
+    fly_in(&dir, key, &cfg_path, plan, false, None)?;
+    let hist = dir.join("hist");
     let set = HistogramSet::read_logs(&hist)
         .with_context(|| format!("cannot read the histograms of {}", hist.display()))?;
     let loops = kestrel_bench::read_loop_counters(&hist)?;
@@ -418,16 +550,16 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         sets.push((spec, set));
         if plan.baselines && spec.wait_strategy == WaitStrategy::Event {
             eprintln!(
-                "kestrel bench: same-load baseline of run {} (raw iceoryx2 ping-pong while the stack flies)",
+                "kestrel bench: same-load baseline of run {} (a raw iceoryx2 ping-pong in place of io and attitude; vision, guidance and the recorder as usual)",
                 spec.key()
             );
-            let (b, covered) = run_loaded(&out, &base, &plan, spec, specs.len() + i, &peer)?;
+            let l = run_loaded(&out, &base, &plan, spec, specs.len() + i, &peer)?;
             let dir = out.join(format!("{}.loaded", spec.key())).join("baseline");
             std::fs::create_dir_all(&dir)
                 .with_context(|| format!("cannot create {}", dir.display()))?;
-            b.one_hop.write_log_file(&dir)?;
-            b.two_hop.write_log_file(&dir)?;
-            loaded.push((spec.key(), b, covered));
+            l.result.baseline.one_hop.write_log_file(&dir)?;
+            l.result.baseline.two_hop.write_log_file(&dir)?;
+            loaded.push((spec.key(), l.entry));
         }
     }
     let show = std::io::IsTerminal::is_terminal(&std::io::stderr());
@@ -445,8 +577,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         }
     }
     let mut report = BenchReport::new(plan, runs, &baselines);
-    for (key, b, covered) in &loaded {
-        report.add_loaded_baseline(key, b, *covered);
+    for (key, l) in loaded {
+        report.add_loaded_baseline(&key, l);
     }
     report.timer = Some(timer);
     lateness.write_log_file(&out)?;

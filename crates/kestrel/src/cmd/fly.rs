@@ -95,6 +95,16 @@ pub struct FlyArgs {
     /// `kestrel bench`: warm-up (s) during which the processes record nothing.
     #[arg(long, value_name = "S", default_value_t = 0.0, hide = true)]
     pub bench_warmup_s: f64,
+    /// `kestrel bench`'s same-load baseline: start every process except io
+    /// and attitude (a raw ping-pong stands in for them on their topics);
+    /// the flight then ends when [`FlyArgs::bench_stop`] is set, at the
+    /// duration of the truths published, or on SIGINT/SIGTERM.
+    #[arg(long, hide = true)]
+    pub bench_without_io_attitude: bool,
+    /// `kestrel bench` (in-process only, never a command-line option): the
+    /// flight ends, as if at its duration, once this is set.
+    #[arg(skip)]
+    pub bench_stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
     /// Fly a config that `kestrel certify` finds unstable as deployed (for experiments).
     #[arg(long)]
     pub allow_unstable: bool,
@@ -231,6 +241,10 @@ struct Flight {
     _bus: Bus,
     /// The external simulator of `--sim-command` (stopped after the stack).
     sim: Option<super::fly_sim::SimProcess>,
+    /// `--bench-without-io-attitude`.
+    without_io_attitude: bool,
+    /// [`FlyArgs::bench_stop`].
+    bench_stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 
 impl Flight {
@@ -308,6 +322,8 @@ impl Flight {
             started,
             command_started: started,
             sim,
+            without_io_attitude: args.bench_without_io_attitude,
+            bench_stop: args.bench_stop.clone(),
             cfg,
         };
         me.announce(now_ns(), mode::NORMAL);
@@ -329,6 +345,17 @@ impl Flight {
             ),
         );
         for role in [Role::Vision, Role::Guidance, Role::Attitude, Role::Io] {
+            if self.without_io_attitude && matches!(role, Role::Attitude | Role::Io) {
+                log_line(
+                    &self.log,
+                    "launcher",
+                    &format!(
+                        "--bench-without-io-attitude: {} not started (kestrel bench's same-load baseline stands in for it)",
+                        role.name()
+                    ),
+                );
+                continue;
+            }
             let p = self.spawner.spawn(role)?;
             self.table.procs.push(p);
         }
@@ -411,7 +438,12 @@ impl Flight {
             }
             resend_to = self.resend_setpoint(resend_to, now);
             self.report_data_loss();
-            if flight_t.is_some_and(|t| t >= end_ns) {
+            if flight_t.is_some_and(|t| t >= end_ns)
+                || self
+                    .bench_stop
+                    .as_ref()
+                    .is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed))
+            {
                 end.end_wall = Some(now);
                 break;
             }
