@@ -161,6 +161,98 @@ fn check_stages(key: &str, run: &serde_json::Value, hist: &Path) {
     assert_eq!(checked, n("joined"), "{key}");
 }
 
+/// The same-load baseline's flight (`OUT/event.loaded/`): the launcher
+/// started vision and guidance but neither io nor attitude (stack.log,
+/// processes.json — and both exited), vision and guidance worked as usual
+/// (the flight log has poses and attitude setpoints, fed by the truths of
+/// io's stand-in), and the ping-pong ran on the stack's own topics: the
+/// recorder logged IMU samples and, for at least every measured round trip,
+/// a command answering the IMU sample of its sequence number with that
+/// sample's stamp. The report's process list and log counts are these.
+fn check_loaded(l: &serde_json::Value, dir: &Path) {
+    let flight = dir.join("flight");
+    let log = std::fs::read_to_string(flight.join("stack.log")).unwrap();
+    for role in ["vision", "guidance"] {
+        assert!(
+            log.contains(&format!("[launcher] started {role} pid")),
+            "{role} not started:\n{log}"
+        );
+    }
+    for role in ["io", "attitude"] {
+        assert!(
+            !log.contains(&format!("[launcher] started {role} pid")),
+            "{role} started in the same-load flight:\n{log}"
+        );
+        assert!(
+            !log.lines().any(|x| x.starts_with(&format!("[{role}]"))),
+            "{role} logged in the same-load flight:\n{log}"
+        );
+    }
+    let procs: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(flight.join("processes.json")).unwrap())
+            .unwrap();
+    let mut names: Vec<&str> = procs
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    names.sort_unstable();
+    assert_eq!(names, ["guidance", "vision"], "{procs}");
+    assert_eq!(l["processes"], serde_json::json!(["guidance", "vision"]));
+    for p in procs.as_array().unwrap() {
+        let pid = p["pid"].as_u64().unwrap();
+        assert!(pid > 0 && !pid_alive(pid), "event.loaded: {pid} still running");
+    }
+    // Their bench hooks ran as in the stack run; io's and attitude's did not.
+    let hist = dir.join("hist");
+    assert!(hist.join("loop.vision.json").exists());
+    assert!(hist.join("loop.guidance.json").exists());
+    assert!(!hist.join("loop.io.json").exists());
+    assert!(!hist.join("loop.attitude.json").exists());
+    for p in ["vision", "guidance"] {
+        assert!(
+            l["loops"][p]["iterations"].as_u64().unwrap_or(0) > 0,
+            "loaded loops.{p}: {l}"
+        );
+    }
+
+    let msgs = kestrel_recorder::read_mcap(flight.join("flight.mcap")).unwrap();
+    let count = |t: &str| msgs.iter().filter(|(topic, _, _)| topic == t).count() as u64;
+    for t in ["/pose", "/attitude_setpoint", "/plant_truth", "/imu", "/actuator_command"] {
+        assert!(count(t) > 0, "no {t} in the same-load flight's log");
+        assert_eq!(
+            l["logged"][t.trim_start_matches('/')].as_u64(),
+            Some(count(t)),
+            "logged.{t}: {l}"
+        );
+    }
+    let imu: std::collections::HashMap<u64, u64> =
+        kestrel_system_tests::decoded::<kestrel_bus::msg::ImuSample>(&msgs, "/imu")
+            .iter()
+            .map(|m| (m.header.seq, m.header.stamp_ns))
+            .collect();
+    let cmds = kestrel_system_tests::decoded::<kestrel_bus::msg::ActuatorCommand>(
+        &msgs,
+        "/actuator_command",
+    );
+    let mut answering = 0u64;
+    for c in &cmds {
+        assert_eq!(c.armed, 1, "{c:?}");
+        assert_eq!(c.header.source_seq, c.header.seq, "{c:?}");
+        if let Some(stamp) = imu.get(&c.header.seq) {
+            assert_eq!(*stamp, c.header.source_stamp_ns, "{c:?}");
+            assert!(c.header.stamp_ns >= *stamp, "answered before sent: {c:?}");
+            answering += 1;
+        }
+    }
+    let measured = l["baseline"]["two_hop"]["count"].as_u64().unwrap();
+    assert!(
+        answering >= measured,
+        "{answering} logged answers < {measured} measured round trips"
+    );
+}
+
 #[test]
 fn bench_short_run_writes_complete_report() {
     let tmp = tempfile::tempdir().unwrap();
@@ -381,7 +473,8 @@ fn bench_short_run_writes_complete_report() {
     assert!((50..=200).contains(&m), "margin {m} µs outside its clamp");
     assert!(out.join("timer.lateness.hlog").exists());
     // The same-load baseline of the event run: a raw iceoryx2 ping-pong
-    // (blocking, like event waits) measured inside a second flight of the stack.
+    // (blocking, like event waits) in place of io and attitude, measured
+    // while vision, guidance and the recorder ran as in the stack run.
     let l = &v["loaded_baselines"]["event"];
     assert_eq!(l["baseline"]["transport"], "iceoryx2", "{l}");
     assert_eq!(l["baseline"]["wait"], "block", "{l}");
@@ -394,6 +487,7 @@ fn bench_short_run_writes_complete_report() {
         );
     }
     assert!(v["loaded_baselines"].get("poll").is_none());
+    check_loaded(l, &out.join("event.loaded"));
     let s2m = v["runs"][1]["histograms"]["e2e.sensor_to_motor"].clone();
     for (name, stat) in [
         ("event.sensor_to_motor_vs_loaded_iceoryx2_two_hop", "p50_ns"),

@@ -24,7 +24,8 @@
 //!                    "interrupted": bool } },
 //!   "loaded_baselines": { "<run key>" (event runs): { "baseline": { same keys as a baseline },
 //!                                                   "inside_flight": bool, "reply_bytes",
-//!                                                   "processes": [names], "logged": { topic: count } } },
+//!                                                   "processes": [names], "logged": { topic: count },
+//!                                                   "loops": { "<process>": same keys as runs[].loops } } },
 //!   "timer": { "period_ns", "timer_slack_ns", "lateness": SUMMARY, "spin_margin_us",
 //!              "margin_rule" } | null,
 //!   "ratios": { "<run key>.<name>": { "numerator", "denominator", "statistic": "p50",
@@ -188,6 +189,10 @@ pub struct LoadedBaseline {
     /// `"plant_truth"`, `"pose"`, `"attitude_setpoint"`, …).
     #[serde(default)]
     pub logged: BTreeMap<String, u64>,
+    /// Loop counters of those processes in that flight (their bench hooks
+    /// ran as in the stack run), to compare with the run's `loops`.
+    #[serde(default)]
+    pub loops: BTreeMap<String, LoopCounters>,
 }
 
 impl LoadedBaseline {
@@ -200,6 +205,7 @@ impl LoadedBaseline {
             reply_bytes: crate::loaded::REPLY_BYTES,
             processes: Vec::new(),
             logged: BTreeMap::new(),
+            loops: BTreeMap::new(),
         }
     }
 }
@@ -628,6 +634,15 @@ impl BenchReport {
                         n("actuator_command"),
                         l.baseline.message_bytes,
                         l.reply_bytes
+                    );
+                }
+                for (p, c) in &l.loops {
+                    let _ = writeln!(
+                        out,
+                        "  loaded.{k} loop {p}: {} iterations, {:.0} wake-ups/s, CPU {:.1} %",
+                        c.iterations,
+                        c.wakeups_per_s,
+                        c.cpu_share * 100.0
                     );
                 }
                 if !l.inside_flight {

@@ -329,6 +329,7 @@ fn run_loaded(
         reply_bytes: kestrel_bench::REPLY_BYTES,
         processes,
         logged,
+        loops: kestrel_bench::read_loop_counters(&dir.join("hist"))?,
     };
     Ok(Loaded { result, entry })
 }
