@@ -56,6 +56,8 @@ use crate::baseline::{
 };
 use crate::histogram::LatencyHistogram;
 
+/// How long io's stand-in keeps its publishers after the peer stopped.
+const FINAL_LINGER: Duration = Duration::from_millis(30);
 /// How often (plant ticks) io's stand-in checks that the peer still runs.
 const PEER_CHECK_TICKS: u64 = 100;
 
@@ -324,6 +326,9 @@ fn run_io_stand_in(cfg: &LoadedConfig, abort: &AtomicBool) -> Result<LoadedResul
         std::thread::sleep(Duration::from_millis(5));
     }
     drop(guard); // kills and reaps if the grace period passed
+    // Samples vanish with their publisher: give the subscribers (the
+    // recorder drains every 10 ms) time to take the last ones.
+    std::thread::sleep(FINAL_LINGER);
     drop(link);
     drop(truth_pub);
     drop(bus);
