@@ -202,7 +202,10 @@ fn check_loaded(l: &serde_json::Value, dir: &Path) {
     assert_eq!(l["processes"], serde_json::json!(["guidance", "vision"]));
     for p in procs.as_array().unwrap() {
         let pid = p["pid"].as_u64().unwrap();
-        assert!(pid > 0 && !pid_alive(pid), "event.loaded: {pid} still running");
+        assert!(
+            pid > 0 && !pid_alive(pid),
+            "event.loaded: {pid} still running"
+        );
     }
     // Their bench hooks ran as in the stack run; io's and attitude's did not.
     let hist = dir.join("hist");
@@ -219,7 +222,13 @@ fn check_loaded(l: &serde_json::Value, dir: &Path) {
 
     let msgs = kestrel_recorder::read_mcap(flight.join("flight.mcap")).unwrap();
     let count = |t: &str| msgs.iter().filter(|(topic, _, _)| topic == t).count() as u64;
-    for t in ["/pose", "/attitude_setpoint", "/plant_truth", "/imu", "/actuator_command"] {
+    for t in [
+        "/pose",
+        "/attitude_setpoint",
+        "/plant_truth",
+        "/imu",
+        "/actuator_command",
+    ] {
         assert!(count(t) > 0, "no {t} in the same-load flight's log");
         assert_eq!(
             l["logged"][t.trim_start_matches('/')].as_u64(),

@@ -479,7 +479,11 @@ impl Drop for PeerGuard {
     }
 }
 
-pub(crate) fn config_err(field: &'static str, value: impl ToString, allowed: &'static str) -> BaselineError {
+pub(crate) fn config_err(
+    field: &'static str,
+    value: impl ToString,
+    allowed: &'static str,
+) -> BaselineError {
     BaselineError::Config {
         field,
         value: value.to_string(),

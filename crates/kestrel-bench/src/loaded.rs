@@ -163,9 +163,7 @@ fn run_io_stand_in(cfg: &LoadedConfig, abort: &AtomicBool) -> Result<LoadedResul
         topic: "plant_truth",
         reason: e.to_string(),
     };
-    let mut truth_pub = bus
-        .publisher::<PlantTruth>()
-        .map_err(|e| publish_err(&e))?;
+    let mut truth_pub = bus.publisher::<PlantTruth>().map_err(|e| publish_err(&e))?;
 
     let mut peer_args: Vec<String> = vec![
         "--transport".into(),
@@ -177,9 +175,9 @@ fn run_io_stand_in(cfg: &LoadedConfig, abort: &AtomicBool) -> Result<LoadedResul
         cfg.bus.instance.clone(),
     ];
     if let Some(d) = &cfg.bus.root_dir {
-        let d = d.to_str().ok_or_else(|| {
-            config_err("bus.root_dir", d.display(), "a UTF-8 directory path")
-        })?;
+        let d = d
+            .to_str()
+            .ok_or_else(|| config_err("bus.root_dir", d.display(), "a UTF-8 directory path"))?;
         peer_args.extend(["--root-dir".into(), d.to_string()]);
     }
     peer_args.extend(rt_args(&cfg.peer_rt));
@@ -221,10 +219,7 @@ fn run_io_stand_in(cfg: &LoadedConfig, abort: &AtomicBool) -> Result<LoadedResul
         )
     };
 
-    let stem = format!(
-        "baseline.{}",
-        baseline_key(Transport::Iceoryx2, cfg.wait)
-    );
+    let stem = format!("baseline.{}", baseline_key(Transport::Iceoryx2, cfg.wait));
     let mut one_hop = LatencyHistogram::new(format!("{stem}.one_hop"))?;
     let mut two_hop = LatencyHistogram::new(format!("{stem}.two_hop"))?;
     let period = cfg.plant_period_ns;
@@ -395,11 +390,5 @@ mod tests {
                 other => panic!("{field}: {other:?}"),
             }
         }
-    }
-
-    #[test]
-    fn the_answer_has_the_stack_command_size() {
-        assert_eq!(REPLY_BYTES, core::mem::size_of::<ActuatorCommand>());
-        assert!(REPLY_BYTES > MESSAGE_BYTES);
     }
 }

@@ -103,8 +103,8 @@ fn same_load_ping_pong_runs_on_the_stack_topics() {
     use kestrel_bus::msg::{ActuatorCommand, ImuSample, PlantTruth};
     use kestrel_bus::{Bus, BusOptions, Topic};
     let instance = format!("kbl{}", std::process::id());
-    let bus = Bus::open(&BusOptions::new(instance.as_str(), "test_recorder").with_events(true))
-        .unwrap();
+    let bus =
+        Bus::open(&BusOptions::new(instance.as_str(), "test_recorder").with_events(true)).unwrap();
     let mut imu = bus
         .subscriber_with_buffer::<ImuSample>(ImuSample::QOS.max_buffer)
         .unwrap();
@@ -165,7 +165,11 @@ fn same_load_ping_pong_runs_on_the_stack_topics() {
     assert_eq!(r.imu_sent, 170);
     let (a, z) = r.window_ns.unwrap();
     assert!(a < z);
-    assert!(!process_alive(b.peer_pid), "peer {} left behind", b.peer_pid);
+    assert!(
+        !process_alive(b.peer_pid),
+        "peer {} left behind",
+        b.peer_pid
+    );
 
     // 170 samples and the stop message, in sequence.
     assert_eq!(imus.len(), 171);
@@ -188,7 +192,10 @@ fn same_load_ping_pong_runs_on_the_stack_topics() {
     let t0 = truths[0].header.stamp_ns;
     for w in truths.windows(2) {
         let d = w[1].header.stamp_ns - w[0].header.stamp_ns;
-        assert!(d > 0 && d % 1_000_000 == 0, "truth stamps off the plant grid: {d}");
+        assert!(
+            d > 0 && d % 1_000_000 == 0,
+            "truth stamps off the plant grid: {d}"
+        );
     }
     assert_eq!((truths[1].header.stamp_ns - t0) % 1_000_000, 0);
     for t in &truths {

@@ -7,9 +7,8 @@ use std::collections::BTreeMap;
 use approx::assert_relative_eq;
 use kestrel_bench::{
     BaselineConfig, BaselineWait, BenchPlan, BenchReport, HistogramSet, HopId, HopRecorder,
-    LatencyHistogram, LoadedBaseline, LoopCounters, PeerCommand, RtInfo, RunReport, RunSpec, SCHEMA,
-    Transport,
-    plot_percentiles, run_baseline,
+    LatencyHistogram, LoadedBaseline, LoopCounters, PeerCommand, RtInfo, RunReport, RunSpec,
+    SCHEMA, Transport, plot_percentiles, run_baseline,
 };
 use kestrel_bus::WaitStrategy;
 use kestrel_rt::RtSettings;

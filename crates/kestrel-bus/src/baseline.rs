@@ -214,9 +214,11 @@ impl<Tx: Topic, Rx: Topic> RawTopicEndpoint<Tx, Rx> {
     /// Kestrel's publishers notify) and [`wait`](Self::wait) blocks on a
     /// listener of `Rx`'s; without, `wait` returns at once (busy polling).
     pub fn open(bus: &Bus, events: bool) -> Result<Self, RawError> {
-        let topic_err = |what: &'static str| move |e: crate::TopicError| RawError {
-            what,
-            reason: e.to_string(),
+        let topic_err = |what: &'static str| {
+            move |e: crate::TopicError| RawError {
+                what,
+                reason: e.to_string(),
+            }
         };
         let publisher = bus
             .pubsub::<Tx>(Tx::NAME)

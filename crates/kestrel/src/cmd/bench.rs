@@ -13,7 +13,14 @@
 //! RT is on, none when off), each process records its hops and loop timing
 //! ([`crate::driver::bench_hooks`]) into `OUT/<run>/hist/` (`.hlog` per
 //! histogram, `loop.<process>.json`, `rt.<process>.json`), and the flight
-//! files go to `OUT/<run>/flight/`. Then the transport baselines (raw
+//! files go to `OUT/<run>/flight/`. After each event run its same-load
+//! baseline ([`kestrel_bench::loaded`], `OUT/<run>.loaded/`): the launcher
+//! flies the configuration once more without io and attitude (hidden
+//! `--bench-without-io-attitude`) while a raw iceoryx2 ping-pong stands in
+//! for them on their topics — io's stand-in in a thread here (plant truths
+//! for vision and guidance, IMU samples), attitude's in a `__bench-peer`
+//! process — and the bench ends that flight when the ping-pong is done.
+//! Then the transport baselines (raw
 //! iceoryx2, UDS, UDP; [`kestrel_bench::run_baselines`], peer = this
 //! executable's hidden `__bench-peer`) run in the same invocation, their
 //! histograms go to `OUT/baselines/*.hlog`. The terminal table and ratio /
@@ -301,7 +308,9 @@ fn run_loaded(
     let mut logged = std::collections::BTreeMap::<String, u64>::new();
     let mut span = std::collections::BTreeMap::<&str, (u64, u64)>::new();
     for m in &log.messages {
-        *logged.entry(m.topic.trim_start_matches('/').to_string()).or_default() += 1;
+        *logged
+            .entry(m.topic.trim_start_matches('/').to_string())
+            .or_default() += 1;
         for t in ["/pose", "/attitude_setpoint"] {
             if m.topic == t {
                 let e = span.entry(t).or_insert((m.log_time_ns, m.log_time_ns));
@@ -311,11 +320,9 @@ fn run_loaded(
         }
     }
     let covered = match result.window_ns {
-        Some((a, b)) => {
-            ["/pose", "/attitude_setpoint"]
-                .iter()
-                .all(|t| span.get(t).is_some_and(|s| s.0 <= a && s.1 >= b))
-        }
+        Some((a, b)) => ["/pose", "/attitude_setpoint"]
+            .iter()
+            .all(|t| span.get(t).is_some_and(|s| s.0 <= a && s.1 >= b)),
         None => false,
     };
     if !covered {
