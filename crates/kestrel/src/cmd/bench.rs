@@ -287,10 +287,9 @@ fn run_loaded(
     let abort = AtomicBool::new(false);
     let (r, flown) = std::thread::scope(|sc| {
         let h = sc.spawn(|| {
-            let r = kestrel_bench::run_loaded_baseline(&lcfg, &abort);
-            // Done (or failed): the launcher ends the flight.
-            stop.store(true, Ordering::Relaxed);
-            r
+            // Done, failed or panicked: the launcher ends the flight.
+            let _end = SetOnDrop(&stop);
+            kestrel_bench::run_loaded_baseline(&lcfg, &abort)
         });
         let flown = fly_in(&dir, &key, &cfg_path, plan, true, Some(stop.clone()));
         abort.store(true, Ordering::Relaxed);
@@ -339,6 +338,15 @@ fn run_loaded(
         loops: kestrel_bench::read_loop_counters(&dir.join("hist"))?,
     };
     Ok(Loaded { result, entry })
+}
+
+/// Sets its flag when dropped.
+struct SetOnDrop<'a>(&'a std::sync::atomic::AtomicBool);
+
+impl Drop for SetOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
 }
 
 /// The processes of a flight (names from its `processes.json`).
