@@ -25,7 +25,9 @@ use kestrel_nodes::{AttitudeNode, GuidanceNode, IoBackend, IoSim, VisionSim};
 use kestrel_rt::ShutdownFlag;
 use std::sync::{Arc, Mutex};
 
-type Log = Arc<Mutex<Vec<(u64, NodeId, Phase)>>>;
+/// (tick, node, phase) of each call.
+type Calls = Vec<(u64, NodeId, Phase)>;
+type Log = Arc<Mutex<Calls>>;
 
 /// The drivers under test run one at a time (each spins up several bus
 /// nodes and yield-polling threads; side by side on two cores they starve).
@@ -369,11 +371,7 @@ impl Stack {
 /// Run `n` ticks under the lockstep driver, vision making a pose every
 /// `pose_every` ticks; returns the call log and the steps that missed their
 /// predecessor's output.
-fn run_lockstep(
-    tag: &str,
-    n: u64,
-    pose_every: u64,
-) -> (Vec<(u64, NodeId, Phase)>, Vec<(u64, NodeId, Phase)>) {
+fn run_lockstep(tag: &str, n: u64, pose_every: u64) -> (Calls, Calls) {
     let mut cfg = cfg();
     cfg.stack.timing = kestrel_config::Timing::Lockstep;
     assert!(

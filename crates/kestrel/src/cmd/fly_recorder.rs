@@ -49,8 +49,9 @@ pub const DRAIN_PERIOD_REALTIME: Duration = Duration::from_nanos(DRAIN_PERIOD_RE
 pub const DRAIN_PERIOD_LOCKSTEP_NS: u64 = 2_000_000;
 /// Drain period in lockstep.
 pub const DRAIN_PERIOD_LOCKSTEP: Duration = Duration::from_nanos(DRAIN_PERIOD_LOCKSTEP_NS);
-/// Nice value of the recorder's drain thread (low priority, above the
-/// flight-log writer's [`kestrel_recorder::WRITER_NICE`]).
+/// Nice value of the recorder's drain thread in real time (low priority,
+/// above the flight-log writer's [`kestrel_recorder::WRITER_NICE`]); in
+/// lockstep it keeps the stack's priority (the flight waits for its acks).
 pub const RECORDER_NICE: i32 = 10;
 /// How often summary.json is rewritten during the flight, ns.
 pub const SUMMARY_PERIOD_NS: u64 = 1_000_000_000;
@@ -298,13 +299,17 @@ impl Recorder {
         health: DataHealth,
         live: Arc<Mutex<Live>>,
     ) -> anyhow::Result<Self> {
-        if !kestrel_recorder::set_thread_nice(RECORDER_NICE) {
+        let lockstep = cfg.stack.timing == Timing::Lockstep;
+        // In lockstep the flight waits for the recorder's acks (flow
+        // control): it is on the flight's critical path and keeps the
+        // stack's priority there (lowered, other load on the machine would
+        // hold the whole flight back).
+        if !lockstep && !kestrel_recorder::set_thread_nice(RECORDER_NICE) {
             tracing::debug!("cannot lower the recorder thread's priority");
         }
         let bus = Bus::open(&crate::process::bus_options(cfg, opts.node))
             .context("recorder: cannot open the bus")?;
         let subs = Subs::open(&bus)?;
-        let lockstep = cfg.stack.timing == Timing::Lockstep;
         let ack = if lockstep {
             Some(bus.publisher_on::<LockstepAck>("recorder")?)
         } else {

@@ -16,7 +16,18 @@
 //! still calls the idle step.
 //!
 //! Waiting polls the queue with `std::thread::yield_now()` between polls (an
-//! event wake-up costs tens of µs on a small VM, a yield a few). Measured on
+//! event wake-up costs tens of µs on a small VM, a yield a few); the stage
+//! that is next (its predecessor's own marker has arrived, [`wait_turn`])
+//! spins instead, for at most [`NEXT_SPIN_NS`], and a spin that runs out
+//! (the holder is not running: a loaded machine) stops spinning for
+//! [`SPIN_BACKOFF_TURNS`] turns. Quiet, this cut the 30 s paper flight from
+//! 0.69–0.79 s to 0.67–0.70 s (6 runs each); beside three busy loops it was
+//! no worse. Not solved: on a machine whose CPUs other processes keep busy,
+//! a lockstep flight sometimes falls into a slow mode (each hand-over waits
+//! for another process's time slice: 20–160 s instead of 1 s for the paper
+//! flight, measured beside three busy loops on two vCPUs); neither sleeping
+//! nor blocking on the event after a long wait avoided it (tried). Use
+//! `kestrel sim` (one process) on a busy machine. Measured on
 //! the 2-vCPU VM with `cargo run --release -p kestrel-bench --example
 //! handover` (a ring of four processes on `lockstep_ack` ports, as here):
 //! one hand-over p50 / mean 4.3 / 9.4 µs with yield-polling, 12.9 / 14.3 µs
@@ -136,6 +147,8 @@ fn idle_flag(next: Option<&NodeDecl>, k: u64, out: &Mailbox) -> u32 {
 struct AckMarker {
     prev: Subscriber<LockstepAck>,
     bypass: Option<Subscriber<LockstepAck>>,
+    /// The newest tick of any ack received (dropped ones included).
+    seen: Option<u64>,
 }
 
 impl AckMarker {
@@ -160,13 +173,33 @@ impl AckMarker {
         Ok(Some(Self {
             prev: sub(prev)?,
             bypass,
+            seen: None,
         }))
+    }
+
+    /// The tick after the newest ack received (0 before any).
+    fn expect(&self) -> u64 {
+        self.seen.map_or(0, |t| t.saturating_add(1))
+    }
+
+    fn saw(&mut self, tick: u64) {
+        self.seen = Some(self.seen.map_or(tick, |s| s.max(tick)));
+    }
+
+    /// Whether an ack may be queued.
+    fn has_any(&self) -> anyhow::Result<bool> {
+        Ok(self.prev.has_samples()?
+            || match &self.bypass {
+                Some(b) => b.has_samples()?,
+                None => false,
+            })
     }
 
     /// The tick of the next marker queued, if any (oldest first; the
     /// bypass's unflagged acks are dropped: the skippable stage runs then).
     fn next(&mut self) -> anyhow::Result<Option<u64>> {
         while let Some(a) = self.prev.receive()? {
+            self.saw(a.tick);
             if a.flags & ack_flags::NEXT_IDLE == 0 {
                 return Ok(Some(a.tick));
             }
@@ -174,6 +207,7 @@ impl AckMarker {
         if let Some(b) = self.bypass.as_mut() {
             while let Some(a) = b.receive()? {
                 if a.flags & ack_flags::NEXT_IDLE != 0 {
+                    self.saw(a.tick);
                     return Ok(Some(a.tick));
                 }
             }
@@ -181,16 +215,141 @@ impl AckMarker {
         Ok(None)
     }
 
-    /// Poll until a marker may be queued; `Ok(false)` on shutdown.
-    fn wait<O: Observer>(&self, env: &Env<'_>, obs: &mut O) -> anyhow::Result<bool> {
-        poll_until(env, obs, || {
-            Ok(self.prev.has_samples()?
-                || match &self.bypass {
-                    Some(b) => b.has_samples()?,
-                    None => false,
-                })
+    /// Wait for this stage's turn at tick `expect` (see [`wait_turn`]);
+    /// `Ok(false)` on shutdown.
+    fn wait<O: Observer>(
+        &self,
+        env: &Env<'_>,
+        obs: &mut O,
+        turn: &mut Turn,
+        expect: u64,
+    ) -> anyhow::Result<bool> {
+        wait_turn(env, obs, turn, expect, || self.has_any())
+    }
+}
+
+/// How long a stage that is next spins for its marker before it goes back to
+/// yield-polling, ns: a few stage steps. A longer wait means the holder is
+/// not running beside it (a loaded machine), and spinning would only take
+/// its CPU.
+pub const NEXT_SPIN_NS: u64 = 10_000;
+/// Turns after a spin that ran out during which a stage only yield-polls.
+pub const SPIN_BACKOFF_TURNS: u32 = 64;
+
+/// What tells a stage that the stage before it now holds the tick, i.e. that
+/// it is next: the marker of its predecessor. For the stage after io's
+/// sensing (vision) that is the marker of io's acting stage at the tick
+/// before (io acts, then senses at once).
+enum PreMarker {
+    /// Acks (the predecessor's [`AckMarker`]); `lag`: the tick they carry is
+    /// this many before the stage's.
+    Acks(Box<AckMarker>, u64),
+    /// io's `PlantTruth` of the tick (the predecessor follows io's sensing);
+    /// the plant step, ns.
+    Truth(Box<Subscriber<PlantTruth>>, u64),
+}
+
+impl PreMarker {
+    /// The pre-marker of stage `index`. Subscribes before the node announces
+    /// itself, like its marker.
+    fn open(env: &Env<'_>, index: usize) -> anyhow::Result<Self> {
+        let last = TICK_ORDER.len() - 1;
+        let (of, lag) = match index.checked_sub(1) {
+            Some(0) | None => (last, 1),
+            Some(prev) => (prev, 0),
+        };
+        Ok(match Stage::marker(of) {
+            Marker::Truth => PreMarker::Truth(
+                Box::new(env.bus.subscriber_with_buffer::<PlantTruth>(ACK_QUEUE)?),
+                env.cfg.step_ns().max(1),
+            ),
+            Marker::Ack(_) => match AckMarker::open(env, of)? {
+                Some(m) => PreMarker::Acks(Box::new(m), lag),
+                None => bail!("lockstep: no marker for stage {of}"),
+            },
+            Marker::Owner => bail!("lockstep: the owner's first stage has no marker"),
         })
     }
+
+    /// Whether the predecessor's marker of a tick ≥ `expect` arrived (drains).
+    fn fired(&mut self, expect: u64) -> anyhow::Result<bool> {
+        let mut fired = false;
+        match self {
+            PreMarker::Acks(m, lag) => {
+                while let Some(t) = m.next()? {
+                    fired |= t.saturating_add(*lag) >= expect;
+                }
+            }
+            PreMarker::Truth(sub, step_ns) => {
+                while let Some(t) = sub.receive()? {
+                    fired |= t.header.stamp_ns / *step_ns >= expect;
+                }
+            }
+        }
+        Ok(fired)
+    }
+}
+
+/// A stage's waiting state: its pre-marker and the spin back-off.
+struct Turn {
+    pre: PreMarker,
+    /// Turns left without spinning (after a spin ran out).
+    backoff: u32,
+}
+
+impl Turn {
+    fn open(env: &Env<'_>, index: usize) -> anyhow::Result<Self> {
+        Ok(Self {
+            pre: PreMarker::open(env, index)?,
+            backoff: 0,
+        })
+    }
+}
+
+/// Wait until `ready` (this stage's marker may be queued) for tick `expect`:
+/// yield-poll while the tick is further away; once the pre-marker shows that
+/// the stage before holds it, spin for at most [`NEXT_SPIN_NS`]. Only the
+/// next stage spins, so on two cores the holder and the next stage run while
+/// the others yield; a spin that runs out (the holder is not running: a
+/// loaded machine) stops spinning for [`SPIN_BACKOFF_TURNS`] turns.
+/// `Ok(false)` on shutdown.
+///
+/// # Errors
+/// The error of `ready` or of the pre-marker's queue.
+fn wait_turn<O: Observer>(
+    env: &Env<'_>,
+    obs: &mut O,
+    turn: &mut Turn,
+    expect: u64,
+    mut ready: impl FnMut() -> anyhow::Result<bool>,
+) -> anyhow::Result<bool> {
+    let mut next = false;
+    if turn.backoff > 0 {
+        turn.backoff -= 1;
+        next = true; // no spin this turn (the pre-marker is drained next turn)
+    }
+    poll_until(env, obs, || {
+        if ready()? {
+            return Ok(true);
+        }
+        if !next && turn.pre.fired(expect)? {
+            next = true;
+            let end = now_ns() + NEXT_SPIN_NS;
+            loop {
+                for _ in 0..16 {
+                    if ready()? {
+                        return Ok(true);
+                    }
+                    std::hint::spin_loop();
+                }
+                if now_ns() >= end {
+                    turn.backoff = SPIN_BACKOFF_TURNS;
+                    break;
+                }
+            }
+        }
+        Ok(false)
+    })
 }
 
 /// The `kestrel_bus::msg::process_id` of a node.
@@ -238,11 +397,14 @@ pub fn run<N: Node + ?Sized, O: Observer>(
     // subscriber made after it could miss the predecessor's ack of tick 0
     // and wait for ever.
     let mut ack_in = AckMarker::open(env, index)?;
+    let mut turn = Turn::open(env, index)?;
     // The next stage's declaration if it may be skipped at idle ticks.
     let next = TICK_ORDER
         .get(index + 1)
         .and_then(|s| skippable_decl(s.node, env.cfg));
     let next = next.as_ref();
+    // The vision stage's next tick (its marker is io's PlantTruth).
+    let mut expect: u64 = 0;
     obs.started(now_ns());
     match (Stage::marker(index), ack_in.as_mut()) {
         (Marker::Owner, _) => bail!("the tick owner runs under `run_owner`"),
@@ -253,7 +415,7 @@ pub fn run<N: Node + ?Sized, O: Observer>(
                     decl.id.name()
                 );
             };
-            if !poll_wait(truth, env, obs)? {
+            if !wait_turn(env, obs, &mut turn, expect, || Ok(truth.has_samples()?))? {
                 return Ok(());
             }
             while let Some(t) = ports
@@ -262,6 +424,7 @@ pub fn run<N: Node + ?Sized, O: Observer>(
                 .transpose()?
             {
                 let k = t.header.stamp_ns / step_ns;
+                expect = expect.max(k + 1);
                 if k >= n {
                     continue; // the final state: shown to the recorder only
                 }
@@ -287,7 +450,8 @@ pub fn run<N: Node + ?Sized, O: Observer>(
             bail!("{}: no ack subscriber for {}", decl.id.name(), prev.name())
         }
         (Marker::Ack(_), Some(ack_in)) => loop {
-            if !ack_in.wait(env, obs)? {
+            let expect = ack_in.expect();
+            if !ack_in.wait(env, obs, &mut turn, expect)? {
                 return Ok(());
             }
             while let Some(k) = ack_in.next()? {
@@ -417,6 +581,7 @@ pub fn run_owner<N: Node + ?Sized, O: Observer>(
             before_act.name()
         );
     };
+    let mut turn = Turn::open(env, act_index)?;
     let mut ack_rec = env
         .bus
         .subscriber_on_with_buffer::<LockstepAck>("recorder", ACK_QUEUE)?;
@@ -491,7 +656,7 @@ pub fn run_owner<N: Node + ?Sized, O: Observer>(
                     break 'ack;
                 }
             }
-            if !ack_in.wait(env, obs)? {
+            if !ack_in.wait(env, obs, &mut turn, k)? {
                 return Ok(false);
             }
         }
