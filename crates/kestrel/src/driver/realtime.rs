@@ -58,10 +58,19 @@ pub fn run<N: Node + ?Sized, O: Observer>(
 ) -> anyhow::Result<()> {
     let decl = node.decl();
     let period_ns = decl.period_ns.max(1);
-    let strategy = match decl.trigger {
+    let strategy = match (decl.trigger, crate::process::wait_strategy(env.cfg)) {
         // Sleep to the deadline, never spin.
-        Trigger::Wall => kestrel_bus::WaitStrategy::SleepSpin { spin_us: 0 },
-        _ => crate::process::wait_strategy(env.cfg),
+        (Trigger::Wall, _) => kestrel_bus::WaitStrategy::SleepSpin { spin_us: 0 },
+        // The scheduled spin is for the fast loop (attitude's IMU); the
+        // other sample-triggered nodes (vision, guidance) take each sample
+        // as it lands by event (the bus runs with events in sleep_spin):
+        // a sleep to the wait's deadline held their samples back (vision
+        // stepped at ~20 Hz on batches of truths, poses reached the motors
+        // 76 ms after capture instead of 32 ms).
+        (Trigger::Sample(p), kestrel_bus::WaitStrategy::SleepSpin { .. }) if p != Port::Imu => {
+            kestrel_bus::WaitStrategy::Event
+        }
+        (_, s) => s,
     };
     let mut waiter = env.bus.waiter(strategy)?;
     if decl.trigger == Trigger::Sample(Port::Imu) {
