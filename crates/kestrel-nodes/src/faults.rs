@@ -515,6 +515,10 @@ impl<N: Node> InjectAfterPoses<N> {
 
 impl<N: Node> Node for InjectAfterPoses<N> {
     forward_node!();
+    /// Malformed poses only follow real ones: the inner node's schedule holds.
+    fn next_input_due_ns(&self) -> Option<u64> {
+        self.inner.next_input_due_ns()
+    }
     fn step(&mut self, phase: Phase, t_ns: u64, inbox: &Mailbox, out: &mut Mailbox) {
         let before = out.pose.len();
         self.inner.step(phase, t_ns, inbox, out);

@@ -545,6 +545,16 @@ pub trait Node {
     fn status_text(&mut self) -> Option<&str> {
         None
     }
+
+    /// The stamp (node time, ns) of the next trigger sample this node has to
+    /// see as it lands; samples stamped before it change nothing until then
+    /// and may be taken together with it. The realtime driver sleeps until
+    /// then instead of waking for each sample (vision: the camera's next
+    /// capture or publication, not every 1 kHz truth). Default `None`: each
+    /// sample as it lands.
+    fn next_input_due_ns(&self) -> Option<u64> {
+        None
+    }
 }
 
 impl<N: Node + ?Sized> Node for &mut N {
@@ -577,5 +587,8 @@ impl<N: Node + ?Sized> Node for &mut N {
     }
     fn status_text(&mut self) -> Option<&str> {
         (**self).status_text()
+    }
+    fn next_input_due_ns(&self) -> Option<u64> {
+        (**self).next_input_due_ns()
     }
 }

@@ -179,6 +179,8 @@ pub struct VisionTask<S> {
 
 /// vision's wait timeout in realtime (no watchdog depends on it), ns.
 pub const VISION_IDLE_NS: u64 = 100_000_000;
+/// The most truths vision lets queue before it wakes (half its queue), ticks.
+pub const VISION_MAX_BATCH_TICKS: u64 = 64;
 
 const VISION_INPUTS: &[InputDecl] = &[InputDecl {
     port: Port::Truth,
@@ -216,6 +218,18 @@ impl<S: PoseSource> Node for VisionTask<S> {
             rate_port: Port::Pose,
             idle_without_input: false,
         }
+    }
+
+    /// The truth of the source's next due tick (capture or publication), at
+    /// most [`VISION_MAX_BATCH_TICKS`] ahead; `None` before the first truth.
+    fn next_input_due_ns(&self) -> Option<u64> {
+        let (first, last) = (self.first_ns?, self.last_tick?);
+        let from = last.saturating_add(1);
+        let due = self
+            .source
+            .next_due_tick(from)?
+            .min(from.saturating_add(VISION_MAX_BATCH_TICKS));
+        Some(first.saturating_add(due.saturating_mul(self.step_ns)))
     }
 
     fn step(&mut self, _phase: Phase, _t_ns: u64, inbox: &Mailbox, out: &mut Mailbox) {

@@ -9,6 +9,13 @@ pub trait PoseSource {
     /// Called on every `PlantTruth` (every plant tick, in order). Returns the
     /// pose whose latency has elapsed at this truth's time, if any.
     fn on_truth(&mut self, truth: &PlantTruth) -> Option<PoseSample>;
+
+    /// The first plant tick ≥ `from` whose truth can change anything (a
+    /// capture or a publication); truths before it may be handed in later,
+    /// together. `None` (the default): every truth matters at once.
+    fn next_due_tick(&self, _from: u64) -> Option<u64> {
+        None
+    }
 }
 
 /// Simulated down-looking camera + pose pipeline: captures `truth.position_m`
@@ -52,6 +59,10 @@ impl VisionSim {
 }
 
 impl PoseSource for VisionSim {
+    fn next_due_tick(&self, from: u64) -> Option<u64> {
+        Some(self.camera.next_due_tick(from))
+    }
+
     fn on_truth(&mut self, truth: &PlantTruth) -> Option<PoseSample> {
         let tick = truth.header.stamp_ns / self.step_ns;
         let p = truth.position_m;

@@ -200,6 +200,21 @@ impl CameraModel {
         pop_visible(&mut self.queue, tick)
     }
 
+    /// The first tick ≥ `from` at which [`CameraModel::sample_pose`] has work:
+    /// a capture (the next multiple of the camera period) or the publication
+    /// of a queued fix (`from` itself when one is overdue). Between two such
+    /// ticks a call changes nothing and returns `None`, so a caller may skip
+    /// them and hand in their ticks later, in order.
+    #[must_use]
+    pub fn next_due_tick(&self, from: u64) -> u64 {
+        let period = self.period_ticks.max(1);
+        let capture = from.div_ceil(period).saturating_mul(period);
+        match self.queue.front() {
+            Some(p) => p.publish_tick.max(from).min(capture),
+            None => capture,
+        }
+    }
+
     /// Frames captured so far (including lost ones).
     #[must_use]
     pub fn captured_frames(&self) -> u64 {

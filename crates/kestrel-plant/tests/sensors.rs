@@ -570,3 +570,25 @@ fn raw_fields_are_validated() {
         "imu.mag_noise_std_gauss"
     );
 }
+
+#[test]
+fn camera_next_due_tick_is_the_next_capture_or_publication() {
+    let mut m = camera(CameraParams {
+        latency_ms: 5.0,
+        ..CameraParams::perfect(100.0)
+    });
+    // Period 10 ticks, latency 5 ticks.
+    assert_eq!(m.next_due_tick(0), 0);
+    assert_eq!(m.next_due_tick(1), 10);
+    let p = Vector3::zeros();
+    assert!(m.sample(0, &p).is_none()); // captured, visible at tick 5
+    assert_eq!(m.next_due_tick(1), 5);
+    assert_eq!(
+        m.next_due_tick(7),
+        7,
+        "an overdue publication is due at once"
+    );
+    assert!(m.sample(5, &p).is_some());
+    assert_eq!(m.next_due_tick(6), 10);
+    assert_eq!(m.next_due_tick(10), 10);
+}

@@ -46,6 +46,11 @@ fn trigger_time(port: Port, inbox: &Mailbox) -> Option<u64> {
     }
 }
 
+/// How long after a sample's stamp a node that sleeps until its next due
+/// sample ([`Node::next_input_due_ns`]) wakes, ns: the publisher's lateness
+/// (io publishes a tick's truth tens of µs after its stamp on this VM, p99).
+pub const DUE_SLACK_NS: u64 = 200_000;
+
 /// Run `node` (trigger `Sample` or `Period`) until stopped.
 ///
 /// # Errors
@@ -109,6 +114,20 @@ pub fn run<N: Node + ?Sized, O: Observer>(
                 waiter.sleep_until(p.next_deadline_ns())
             }
             None => {
+                // A node that says when it next needs a sample (vision: the
+                // camera's next capture or publication) sleeps until then
+                // (plus the publisher's lateness, so the due sample is
+                // normally queued at the wake) instead of waking for every
+                // sample before it.
+                if let Some(wake) = node
+                    .next_input_due_ns()
+                    .filter(|_| trigger_port != Some(Port::Imu))
+                    .map(|due| due.saturating_add(DUE_SLACK_NS))
+                    && wake > now_ns()
+                    && waiter.sleep_until(wake) == WaitOutcome::Terminated
+                {
+                    return Ok(());
+                }
                 let deadline = (expected_ns + period_ns / 2).max(now_ns() + period_ns / 2);
                 if trigger_port == Some(Port::Imu) {
                     // The fast loop: a scheduled spin with sleep_spin.
