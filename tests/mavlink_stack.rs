@@ -765,14 +765,20 @@ fn a_silent_mavlink_sender_trips_vision_lost_then_the_vehicle_lands() {
     // latencies of ~30 ms here). A 10x slower failsafe fails.
     const PERIOD_MS: f64 = 10.0;
     const HOST_MARGIN_MS: f64 = 40.0;
+    // The log stamps an event when guidance's status reports it, a few µs
+    // after the step that decided it (that step's own time is what the node
+    // compares): two such stamps can be closer than the decisions by that
+    // much (a CI rehearsal: LAND 999.9998 ms after HOLD). An early failsafe
+    // would be off by a guidance period or more.
+    const REPORT_JITTER_MS: f64 = 0.5;
     let d_hold = ms(last_pose.receive_ns, hold.stamp_ns);
     assert!(
-        (250.0..=250.0 + PERIOD_MS + HOST_MARGIN_MS).contains(&d_hold),
+        (250.0 - REPORT_JITTER_MS..=250.0 + PERIOD_MS + HOST_MARGIN_MS).contains(&d_hold),
         "HOLD {d_hold} ms after the last pose (timeout 250 ms){ctx}"
     );
     let d_exp = ms(hold.stamp_ns, expired.stamp_ns);
     assert!(
-        (1000.0..=1000.0 + PERIOD_MS + HOST_MARGIN_MS).contains(&d_exp),
+        (1000.0 - REPORT_JITTER_MS..=1000.0 + PERIOD_MS + HOST_MARGIN_MS).contains(&d_exp),
         "LAND {d_exp} ms after HOLD (hold 1000 ms){ctx}"
     );
     assert!(land.stamp_ns >= expired.stamp_ns && disarmed.stamp_ns > land.stamp_ns);
