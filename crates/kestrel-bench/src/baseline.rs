@@ -597,32 +597,7 @@ fn run_parent(
         }
     };
 
-    let mut child = Command::new(&cfg.peer.program)
-        .args(&cfg.peer.args)
-        .args(&peer_args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .spawn()
-        .map_err(|source| BaselineError::Spawn {
-            program: cfg.peer.program.clone(),
-            source,
-        })?;
-    let stdout = child.stdout.take();
-    let mut guard = PeerGuard(child);
-    let peer_pid = guard.0.id();
-    let mut line = String::new();
-    if let Some(out) = stdout {
-        BufReader::new(out)
-            .read_line(&mut line)
-            .map_err(io("read peer ready line"))?;
-    }
-    let ready = parse_ready(&line).ok_or_else(|| {
-        let status = guard.0.try_wait().ok().flatten();
-        BaselineError::Peer(format!(
-            "no ready line (got {:?}, exit status {status:?})",
-            line.trim()
-        ))
-    })?;
+    let (mut guard, peer_pid, ready) = spawn_peer(&cfg.peer, &peer_args)?;
 
     // Only now: a child spawned from a SCHED_FIFO / pinned thread would
     // inherit both (and kestrel_rt refuses CPUs outside the inherited mask).
@@ -801,6 +776,44 @@ fn path_arg(p: &Path) -> Result<String, BaselineError> {
 pub(crate) struct Ready {
     pub(crate) port: u16,
     pub(crate) rt_applied: bool,
+}
+
+/// Start the peer process (`peer` + `peer_args`, stdout piped) and read its
+/// ready line: the guard that reaps it, its pid and what it announced.
+///
+/// # Errors
+/// The peer cannot be spawned or announced nothing readable.
+pub(crate) fn spawn_peer(
+    peer: &PeerCommand,
+    peer_args: &[String],
+) -> Result<(PeerGuard, u32, Ready), BaselineError> {
+    let mut child = Command::new(&peer.program)
+        .args(&peer.args)
+        .args(peer_args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .spawn()
+        .map_err(|source| BaselineError::Spawn {
+            program: peer.program.clone(),
+            source,
+        })?;
+    let stdout = child.stdout.take();
+    let mut guard = PeerGuard(child);
+    let peer_pid = guard.0.id();
+    let mut line = String::new();
+    if let Some(out) = stdout {
+        BufReader::new(out)
+            .read_line(&mut line)
+            .map_err(io("read peer ready line"))?;
+    }
+    let ready = parse_ready(&line).ok_or_else(|| {
+        let status = guard.0.try_wait().ok().flatten();
+        BaselineError::Peer(format!(
+            "no ready line (got {:?}, exit status {status:?})",
+            line.trim()
+        ))
+    })?;
+    Ok((guard, peer_pid, ready))
 }
 
 /// `ready port=<u16> rt_applied=<0|1>`

@@ -40,8 +40,6 @@
 //! [`LoadedConfig::tail_ns`] (no IMU), so the other processes demonstrably
 //! ran past the measured window, then stops the peer.
 
-use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -52,7 +50,7 @@ use kestrel_rt::{Pacer, RtSettings, monotonic_ns};
 
 use crate::baseline::{
     BaselineError, BaselineResult, BaselineWait, MESSAGE_BYTES, PEER_EXIT_GRACE, PeerCommand,
-    PeerGuard, STOP_MARK, Transport, baseline_key, config_err, io, parse_ready, rt_args,
+    STOP_MARK, Transport, baseline_key, config_err, rt_args, spawn_peer,
 };
 use crate::histogram::LatencyHistogram;
 
@@ -181,32 +179,7 @@ fn run_io_stand_in(cfg: &LoadedConfig, abort: &AtomicBool) -> Result<LoadedResul
         peer_args.extend(["--root-dir".into(), d.to_string()]);
     }
     peer_args.extend(rt_args(&cfg.peer_rt));
-    let mut child = Command::new(&cfg.peer.program)
-        .args(&cfg.peer.args)
-        .args(&peer_args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .spawn()
-        .map_err(|source| BaselineError::Spawn {
-            program: cfg.peer.program.clone(),
-            source,
-        })?;
-    let stdout = child.stdout.take();
-    let mut guard = PeerGuard(child);
-    let peer_pid = guard.0.id();
-    let mut line = String::new();
-    if let Some(out) = stdout {
-        BufReader::new(out)
-            .read_line(&mut line)
-            .map_err(io("read peer ready line"))?;
-    }
-    let ready = parse_ready(&line).ok_or_else(|| {
-        let status = guard.0.try_wait().ok().flatten();
-        BaselineError::Peer(format!(
-            "no ready line (got {:?}, exit status {status:?})",
-            line.trim()
-        ))
-    })?;
+    let (mut guard, peer_pid, ready) = spawn_peer(&cfg.peer, &peer_args)?;
     // After the spawn (a child of a SCHED_FIFO / pinned thread would inherit both).
     let parent_rt = kestrel_rt::apply(&cfg.parent_rt).to_string();
     // io's waits run with 1 ns timer slack in bench mode; so do these.
