@@ -270,7 +270,8 @@ fn bench_short_run_writes_complete_report() {
     let output = Command::new(fly_support::kestrel_bin())
         .current_dir(fly_support::repo())
         .args(["bench", "--config", "config/sitl.toml", "--duration-s", "2"])
-        .args(["--warmup-s", "0.5", "--wait", "poll,event", "--rt", "off"])
+        .args(["--warmup-s", "0.5", "--rt", "off"])
+        .args(["--wait", "poll,sleep_spin,event"])
         .arg("--out")
         .arg(&out)
         .arg("--json")
@@ -330,7 +331,7 @@ fn bench_short_run_writes_complete_report() {
     ];
     let runs = v["runs"].as_array().unwrap();
     let keys: Vec<&str> = runs.iter().map(|r| r["key"].as_str().unwrap()).collect();
-    assert_eq!(keys, ["poll", "event"]);
+    assert_eq!(keys, ["poll", "sleep_spin", "event"]);
     let hops = [
         "hop.imu_to_attitude",
         "hop.actuator_to_io",
@@ -368,6 +369,18 @@ fn bench_short_run_writes_complete_report() {
             check_order(&format!("runs[{key}].{name}"), s);
         }
         check_counts(key, run, &v["config"]);
+        // Every setpoint guidance computed (one per pose) reached attitude's
+        // law: with sleep_spin attitude reads its setpoint when its spin
+        // window opens, not after the IMU sample lands; none may be lost.
+        let count = |name: &str| h[name]["count"].as_u64().unwrap();
+        let (poses, used) = (
+            count("hop.pose_to_guidance"),
+            count("hop.setpoint_to_attitude"),
+        );
+        assert!(
+            used.abs_diff(poses) <= 2,
+            "runs[{key}]: {used} setpoints used by attitude for {poses} poses taken by guidance"
+        );
         check_stages(key, run, &out.join(key).join("hist"));
         let loops = run["loops"].as_object().unwrap();
         for p in ["io", "attitude", "guidance", "vision"] {
@@ -497,7 +510,8 @@ fn bench_short_run_writes_complete_report() {
     }
     assert!(v["loaded_baselines"].get("poll").is_none());
     check_loaded(l, &out.join("event.loaded"));
-    let s2m = v["runs"][1]["histograms"]["e2e.sensor_to_motor"].clone();
+    let event_run = runs.iter().find(|r| r["key"] == "event").unwrap();
+    let s2m = event_run["histograms"]["e2e.sensor_to_motor"].clone();
     for (name, stat) in [
         ("event.sensor_to_motor_vs_loaded_iceoryx2_two_hop", "p50_ns"),
         (
@@ -547,7 +561,7 @@ fn bench_short_run_writes_complete_report() {
 
     // No process left behind: the flight processes of every run (pids in
     // processes.json) are gone.
-    for key in ["poll", "event"] {
+    for key in ["poll", "sleep_spin", "event"] {
         let procs: serde_json::Value = serde_json::from_str(
             &std::fs::read_to_string(out.join(key).join("flight").join("processes.json")).unwrap(),
         )

@@ -367,11 +367,6 @@ impl Waiter {
         let poll_ns = (margin / 4).max(20_000);
         let mut spins = 0u32;
         let mut late = false;
-        if self.has_events() {
-            // Notifications of data taken while spinning: drop them now, off
-            // the data's path, so a late wait blocks until new data.
-            self.drain_notifications()?;
-        }
         loop {
             if termination_requested() {
                 return Ok(WaitOutcome::Terminated);
@@ -393,6 +388,17 @@ impl Waiter {
                 if !late {
                     late = true;
                     self.late.late_waits += 1;
+                    if self.has_events() {
+                        // Notifications of data taken while spinning: drop
+                        // them before the first block, so it blocks until new
+                        // data, then look at the queues once more (data that
+                        // landed before the drain). Not done before the spin:
+                        // the drain is a system call, and io's wait for a
+                        // command begins right after it published the IMU
+                        // sample that the command answers.
+                        self.drain_notifications()?;
+                        continue;
+                    }
                 }
                 if self.has_events() {
                     // Late data: block on its event.
@@ -471,6 +477,37 @@ impl Waiter {
             }
         }
         Ok(None)
+    }
+
+    /// The first half of [`Waiter::wait_expected`]'s scheduled spin, for a
+    /// caller with work to do just before the spin (attitude reads its slow
+    /// inputs there, off the trigger sample's path): with
+    /// [`WaitStrategy::SleepSpin`] and attached queues, sleep without
+    /// spinning until `expected_ns − spin_us` (absolute `CLOCK_MONOTONIC`
+    /// ns) and return `Some(Timeout)` at the spin's start, `Some(Ready)` at
+    /// once if data is already queued, `Some(Terminated)` on SIGINT/SIGTERM;
+    /// `None` with the other strategies (they have no spin start). A
+    /// following `wait_expected(Some(expected_ns), …)` then spins at once.
+    ///
+    /// # Errors
+    /// A queue that cannot be checked.
+    pub fn sleep_to_spin_start(
+        &mut self,
+        expected_ns: u64,
+    ) -> Result<Option<WaitOutcome>, WaitError> {
+        let WaitStrategy::SleepSpin { spin_us } = self.strategy else {
+            return Ok(None);
+        };
+        if self.entries.is_empty() {
+            return Ok(None);
+        }
+        if self.any_ready()? {
+            return Ok(Some(WaitOutcome::Ready));
+        }
+        let margin = u64::from(spin_us.max(1)) * 1_000;
+        Ok(Some(
+            self.sleep_until_no_spin(expected_ns.saturating_sub(margin)),
+        ))
     }
 
     /// Sleep until `deadline_ns` without spinning (signal slices).
@@ -718,6 +755,52 @@ mod tests {
         assert_eq!(e.wait_expected(None, d).unwrap(), WaitOutcome::Ready);
         let _ = done_tx.send(());
         h.join().unwrap();
+    }
+
+    /// `sleep_to_spin_start` sleeps (no spin) to `expected − spin_us`, says
+    /// `Ready` at once for queued data, and is `None` without a spin (other
+    /// strategies, no queues); `wait_expected` then spins at once.
+    #[test]
+    fn sleep_to_spin_start_ends_where_the_spin_begins() {
+        let inst = instance("spinstart");
+        let b = Bus::open(&BusOptions::new(&inst, "n")).unwrap();
+        let mut p = b.publisher_on::<LockstepAck>("a").unwrap();
+        let mut s = b.subscriber_on::<LockstepAck>("a").unwrap();
+        let strategy = WaitStrategy::SleepSpin { spin_us: 200 };
+        let mut w = b.waiter(strategy).unwrap();
+        assert_eq!(w.sleep_to_spin_start(now_ns() + 1_000_000).unwrap(), None);
+        w.attach(&s).unwrap();
+        for ahead in [3_000_000u64, 300_000, 0] {
+            let expected = now_ns() + ahead;
+            let out = w.sleep_to_spin_start(expected).unwrap();
+            assert_eq!(out, Some(WaitOutcome::Timeout), "{ahead}");
+            assert!(now_ns() >= expected.saturating_sub(200_000), "{ahead}");
+        }
+        // Long past: returns at once (nothing to sleep for).
+        assert_eq!(
+            w.sleep_to_spin_start(now_ns() - 5_000_000).unwrap(),
+            Some(WaitOutcome::Timeout)
+        );
+        // Queued data: Ready without sleeping, however far the spin.
+        p.publish(&LockstepAck::default()).unwrap();
+        let t0 = now_ns();
+        let far = t0 + 10_000_000_000;
+        assert_eq!(
+            w.sleep_to_spin_start(far).unwrap(),
+            Some(WaitOutcome::Ready)
+        );
+        assert!(now_ns() < far - 200_000);
+        assert!(s.receive().unwrap().is_some());
+        // The other strategies have no spin start (an event waiter needs a
+        // bus with events).
+        let eb = Bus::open(&BusOptions::new(&inst, "e").with_events(true)).unwrap();
+        let es = eb.subscriber_on::<LockstepAck>("a").unwrap();
+        let mut o = eb.waiter(WaitStrategy::Event).unwrap();
+        o.attach(&es).unwrap();
+        assert_eq!(o.sleep_to_spin_start(now_ns()).unwrap(), None);
+        let mut o = b.waiter(WaitStrategy::Poll).unwrap();
+        o.attach(&s).unwrap();
+        assert_eq!(o.sleep_to_spin_start(now_ns()).unwrap(), None);
     }
 
     /// A scheduled spin whose data misses the spin window waits for it on

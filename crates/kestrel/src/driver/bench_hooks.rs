@@ -76,7 +76,8 @@ pub struct BenchHooks {
     /// Nothing is recorded before this time (warm-up), ns.
     from_ns: u64,
     period_ns: u64,
-    cpu_start_ns: u64,
+    /// Thread CPU time at the end of the previous iteration (0: none yet).
+    cpu_prev_end_ns: u64,
     tick: Option<Tick>,
     event_index: u64,
     last_pose_stamp_ns: u64,
@@ -138,7 +139,7 @@ impl BenchHooks {
             dir: dir.to_path_buf(),
             from_ns: kestrel_bus::now_ns().saturating_add(warmup_ns),
             period_ns: (1e9 / rate_hz).round() as u64,
-            cpu_start_ns: 0,
+            cpu_prev_end_ns: 0,
             tick: None,
             event_index: 0,
             last_pose_stamp_ns: 0,
@@ -261,12 +262,13 @@ impl BenchHooks {
         self.hop_seq(HopId::PoseToGuidance, seq, receive_ns, now);
     }
 
-    /// Start of a paced loop iteration (io: the pacer's tick).
+    /// Start of a paced loop iteration (io: the pacer's tick). Reads no
+    /// clock: this runs on the measured path (the thread CPU clock is a
+    /// system call of 1–3 µs on this VM, see [`loop_end`](Self::loop_end)).
     #[inline]
     pub fn loop_begin(&mut self, tick: Tick) {
         self.last_wake_ns = tick.deadline_ns.saturating_add(tick.late_ns);
         self.tick = Some(tick);
-        self.cpu_start_ns = cpu_time_ns();
     }
 
     /// Start of an input-driven loop iteration: the input was due at
@@ -285,13 +287,18 @@ impl BenchHooks {
     }
 
     /// End of the iteration begun by `loop_begin*`: records it (after the
-    /// warm-up) with its thread CPU time.
+    /// warm-up) with the thread CPU time of the whole cycle, from the end of
+    /// the previous iteration to this one (its wait included: a spinning wait
+    /// counts, a blocked one does not). The CPU clock is read here only, off
+    /// the sensor→motor path: read at the iteration's start it added a
+    /// system call (1–3 µs on this VM) to attitude's and io's stages.
     #[inline]
     pub fn loop_end(&mut self) {
         if let Some(t) = self.tick.take() {
-            let cpu = cpu_time_ns().saturating_sub(self.cpu_start_ns);
-            if t.deadline_ns >= self.from_ns {
-                self.rec.record_loop(&t, cpu);
+            let cpu_now = cpu_time_ns();
+            let prev = core::mem::replace(&mut self.cpu_prev_end_ns, cpu_now);
+            if t.deadline_ns >= self.from_ns && prev != 0 {
+                self.rec.record_loop(&t, cpu_now.saturating_sub(prev));
             }
         }
     }

@@ -151,29 +151,49 @@ impl BusPorts {
         inbox: &mut Mailbox,
     ) -> anyhow::Result<()> {
         for i in decl.inputs {
-            if Some(i.port) == skip {
-                continue;
-            }
-            match i.port {
-                Port::Truth => fill_one(&mut self.truth_in, i.need, &mut inbox.truth)?,
-                Port::Imu => fill_one(&mut self.imu_in, i.need, &mut inbox.imu)?,
-                Port::Pose => fill_one(&mut self.pose_in, i.need, &mut inbox.pose)?,
-                Port::AttitudeSetpoint => {
-                    fill_one(&mut self.setpoint_in, i.need, &mut inbox.attitude_setpoint)?
-                }
-                Port::Command => fill_one(&mut self.command_in, i.need, &mut inbox.command)?,
-                Port::PositionRequest => {
-                    fill_one(&mut self.request_in, i.need, &mut inbox.position_request)?
-                }
-                Port::PositionApplied => {
-                    fill_one(&mut self.applied_in, i.need, &mut inbox.position_applied)?
-                }
-                Port::LandRequest => fill_one(&mut self.land_in, i.need, &mut inbox.land_request)?,
-                Port::Status => fill_one(&mut self.status_in, i.need, &mut inbox.status)?,
-                Port::Gps => fill_one(&mut self.gps_in, i.need, &mut inbox.gps)?,
+            if Some(i.port) != skip {
+                self.fill_input(i, inbox)?;
             }
         }
         Ok(())
+    }
+
+    /// Read only `port` of `decl`'s inputs into `inbox` (its queue policy as
+    /// [`fill`](Self::fill)); nothing if `decl` has no such input.
+    ///
+    /// # Errors
+    /// The bus error of a failed receive.
+    pub fn fill_only(
+        &mut self,
+        decl: &NodeDecl,
+        port: Port,
+        inbox: &mut Mailbox,
+    ) -> anyhow::Result<()> {
+        match decl.inputs.iter().find(|i| i.port == port) {
+            Some(i) => self.fill_input(i, inbox),
+            None => Ok(()),
+        }
+    }
+
+    fn fill_input(&mut self, i: &InputDecl, inbox: &mut Mailbox) -> anyhow::Result<()> {
+        match i.port {
+            Port::Truth => fill_one(&mut self.truth_in, i.need, &mut inbox.truth),
+            Port::Imu => fill_one(&mut self.imu_in, i.need, &mut inbox.imu),
+            Port::Pose => fill_one(&mut self.pose_in, i.need, &mut inbox.pose),
+            Port::AttitudeSetpoint => {
+                fill_one(&mut self.setpoint_in, i.need, &mut inbox.attitude_setpoint)
+            }
+            Port::Command => fill_one(&mut self.command_in, i.need, &mut inbox.command),
+            Port::PositionRequest => {
+                fill_one(&mut self.request_in, i.need, &mut inbox.position_request)
+            }
+            Port::PositionApplied => {
+                fill_one(&mut self.applied_in, i.need, &mut inbox.position_applied)
+            }
+            Port::LandRequest => fill_one(&mut self.land_in, i.need, &mut inbox.land_request),
+            Port::Status => fill_one(&mut self.status_in, i.need, &mut inbox.status),
+            Port::Gps => fill_one(&mut self.gps_in, i.need, &mut inbox.gps),
+        }
     }
 
     /// Publish `out`'s samples of the declared outputs, in declaration order.

@@ -46,6 +46,10 @@ fn trigger_time(port: Port, inbox: &Mailbox) -> Option<u64> {
     }
 }
 
+/// How much later than its spin window (`2 · spin_us` after the pre-read)
+/// the trigger sample may land for attitude's pre-read inputs to stand, ns.
+const PRE_READ_SLACK_NS: u64 = 20_000;
+
 /// How long after a sample's stamp a node that sleeps until its next due
 /// sample ([`Node::next_input_due_ns`]) wakes, ns: the publisher's lateness
 /// (io publishes a tick's truth tens of µs after its stamp on this VM, p99).
@@ -107,7 +111,19 @@ pub fn run<N: Node + ?Sized, O: Observer>(
     // deadline, which is not an overrun).
     let mut period_overruns = 0u64;
     let mut entered_late = false;
+    // Set when attitude read its other inputs at the start of its spin
+    // window (sleep_spin): the time of that read, ns. The read stands if the
+    // sample lands within the window (2 · spin_us, plus a little).
+    let mut pre_read_ns: Option<u64>;
+    let pre_read_max_age_ns = match strategy {
+        kestrel_bus::WaitStrategy::SleepSpin { spin_us } => {
+            2 * u64::from(spin_us) * 1_000 + PRE_READ_SLACK_NS
+        }
+        _ => 0,
+    };
     loop {
+        inbox.clear();
+        pre_read_ns = None;
         let outcome = match pacer.as_mut() {
             Some(p) => {
                 entered_late = now_ns() > p.next_deadline_ns();
@@ -130,7 +146,21 @@ pub fn run<N: Node + ?Sized, O: Observer>(
                 }
                 let deadline = (expected_ns + period_ns / 2).max(now_ns() + period_ns / 2);
                 if trigger_port == Some(Port::Imu) {
-                    // The fast loop: a scheduled spin with sleep_spin.
+                    // The fast loop: a scheduled spin with sleep_spin. Its
+                    // other inputs (setpoint, truth, pose) are read when the
+                    // spin window opens, so that once the IMU sample lands
+                    // only that sample is read before the law: reading the
+                    // four queues after the wake cost ≈ 6 µs of the
+                    // sensor→motor median on this VM (cold shared-memory
+                    // lines after the sleep), the law and mixer 72 ns.
+                    match waiter.sleep_to_spin_start(expected_ns)? {
+                        Some(WaitOutcome::Terminated) => return Ok(()),
+                        Some(_) => {
+                            ports.fill(&decl, Some(Port::Imu), &mut inbox)?;
+                            pre_read_ns = Some(now_ns());
+                        }
+                        None => {}
+                    }
                     waiter.wait_expected(Some(expected_ns), deadline)?
                 } else {
                     waiter.wait_until(deadline)?
@@ -152,8 +182,17 @@ pub fn run<N: Node + ?Sized, O: Observer>(
             }
         }
         let overruns = period_overruns;
-        inbox.clear();
-        ports.fill(&decl, None, &mut inbox)?;
+        match pre_read_ns {
+            // The trigger landed inside the spin window: the other inputs
+            // read at its start stand (one landing in the window, ≤ 2 ·
+            // spin_us before the sample, is used a period later).
+            Some(at) if wake_ns.saturating_sub(at) <= pre_read_max_age_ns => {
+                ports.fill_only(&decl, Port::Imu, &mut inbox)?;
+            }
+            // A late sample (or none): read everything again on top of what
+            // the pre-read took from the queues (newer values replace it).
+            _ => ports.fill(&decl, None, &mut inbox)?,
+        }
         inbox.periodic = true;
         obs.on_inputs(wake_ns, &inbox);
         out.clear();
@@ -343,7 +382,6 @@ pub fn run_owner<B: IoBackend, S: IoBackend, O: Observer>(
     let mut spin = SpinSchedule::new(env)?;
     let mut k: u64 = 0;
     while k < n {
-        obs.loop_end();
         if let Some(w) = receipt.as_mut() {
             let until = spin.receipt_until(k, pacer.next_deadline_ns());
             while hold.len() < HOLD_CAPACITY && now_ns() < until {
@@ -365,6 +403,10 @@ pub fn run_owner<B: IoBackend, S: IoBackend, O: Observer>(
                 }
             }
         }
+        // The previous iteration ends here, after the wait for its command
+        // (the bench reads the CPU clock, a system call, in `loop_end`: right
+        // after the IMU publish it delayed taking the answering command).
+        obs.loop_end();
         let tick = spin.wait_tick(k, &mut pacer);
         obs.loop_begin(tick);
         if env.stopping() {
