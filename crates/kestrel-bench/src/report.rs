@@ -45,7 +45,8 @@
 //! `udp_one_hop_vs_imu_to_attitude` (baseline / Kestrel). Goals (reported, not
 //! enforced): `<run>.sensor_to_motor_within_2x_raw` (≤ 2),
 //! `<run>.sensor_to_motor_p99_within_3x_raw` (≤ 3), for sleep_spin runs
-//! `<run>.sleep_spin_p50_us` (≤ 10), `<run>.sleep_spin_p99_us` (≤ 100) and
+//! `<run>.sleep_spin_p50_us` (≤ 10), `<run>.sleep_spin_p99_us` (≤ 100),
+//! `<run>.sleep_spin_3x_below_uds` (≥ 3: UDS two-hop p50 over sensor→motor p50) and
 //! `<run>.cpu_share_io` / `<run>.cpu_share_attitude` (≤ 0.15), `<run>.poll_p99_us`
 //! (< 10 µs, poll runs only, on `hop.imu_to_attitude`), `<run>.uds_over_kestrel` and
 //! `<run>.udp_over_kestrel` (≥ 10, two-hop p50 over sensor→motor p50).
@@ -479,6 +480,13 @@ impl BenchReport {
                     s2m.map(|s| s.p99_ns as f64 / 1e3),
                     100.0,
                     "<=",
+                ));
+                goals.push(goal(
+                    format!("{}.sleep_spin_3x_below_uds", run.key),
+                    "UDS two-hop p50 / sensor→motor p50 with the scheduled spin".into(),
+                    over.get("uds").copied().flatten(),
+                    3.0,
+                    ">=",
                 ));
                 for p in ["io", "attitude"] {
                     goals.push(goal(
