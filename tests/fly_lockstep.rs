@@ -45,7 +45,34 @@ fn lockstep_equals_sim(config: &str, duration: &str, name: &str, runs: usize) {
             String::from_utf8_lossy(&want_json),
             "run {run}: summary.json differs"
         );
-        assert!(out.join("flight.mcap").metadata().unwrap().len() > 1000);
+        // The log is written raw during the flight and compressed after it
+        // (every lockstep flight here is short enough): zstd chunks, every
+        // message the launcher counted, no temporary file left.
+        assert!(stdout.contains("compressed after it"), "{stdout}");
+        let mcap = out.join("flight.mcap");
+        let log = kestrel_recorder::read_mcap_log(&mcap).unwrap();
+        assert!(log.complete && log.finished, "{:?}", log.stopped_by);
+        let counted = format!("({} messages,", log.messages.len());
+        assert!(stdout.contains(&counted), "{counted} not in {stdout}");
+        let bytes = std::fs::read(&mcap).unwrap();
+        let summary = mcap::Summary::read(&bytes).unwrap().expect("summary");
+        assert!(
+            summary
+                .chunk_indexes
+                .iter()
+                .all(|c| c.compression == "zstd"),
+            "chunks not all zstd"
+        );
+        if config == "config/paper.toml" && duration == "30" {
+            // Issue #16: the 30 s lockstep paper flight's log is at most 15 MB.
+            assert!(bytes.len() <= 15_000_000, "{} bytes", bytes.len());
+        }
+        let left: Vec<_> = std::fs::read_dir(&out)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.contains("compressing"))
+            .collect();
+        assert!(left.is_empty(), "{left:?}");
         assert!(out.join("stack.log").exists());
         assert_nothing_left(&out, &inst);
     }

@@ -337,8 +337,9 @@ pub const RESERVE_BYTES: u64 = 2 * 1024 * 1024;
 /// Write size while filling a [`Reserve`], bytes.
 const RESERVE_BLOCK: usize = 64 * 1024;
 
-/// Bytes available to an unprivileged writer on the file system of `dir`.
-fn free_bytes(dir: &Path) -> Option<u64> {
+/// Bytes available to an unprivileged writer on the file system of `dir`
+/// (`None` if `statvfs` fails).
+pub fn free_bytes(dir: &Path) -> Option<u64> {
     use std::os::unix::ffi::OsStrExt;
     let c = std::ffi::CString::new(dir.as_os_str().as_bytes()).ok()?;
     // SAFETY: statvfs only writes into `st`, a zeroed, properly sized

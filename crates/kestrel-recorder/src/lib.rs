@@ -48,7 +48,8 @@ mod writer;
 pub use error::RecorderError;
 pub use flight::{
     AppendFile, DataHealth, FLIGHT_LOG_FILE, Logged, RESERVE_BYTES, Reserve, WRITER_NICE,
-    WriteFailure, error_chain, monotonic_ns, set_thread_nice, spawn_writer, write_atomic,
+    WriteFailure, error_chain, free_bytes, monotonic_ns, set_thread_nice, spawn_writer,
+    write_atomic,
 };
 pub use proto::ProtoError;
 pub use reader::{
@@ -58,4 +59,6 @@ pub use record::{EventLevel, LogEvent, Recordable, Topic};
 pub use recover::{Recovery, recover};
 pub use rundir::{RunDir, RunDirError, utc_timestamp};
 pub use schema::{file_descriptor_set, file_descriptor_set_bytes, json_schema};
-pub use writer::{Compression, Encoding, FlightRecorder, RecorderOptions, RecorderStats};
+pub use writer::{
+    Compression, DeferredCompression, Encoding, FlightRecorder, RecorderOptions, RecorderStats,
+};

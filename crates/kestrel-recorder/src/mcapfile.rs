@@ -464,6 +464,12 @@ impl McapFile {
     /// its final length. On error the file keeps its last flushed state.
     pub fn finish(&mut self, sync: bool) -> Result<(), WriteFailure> {
         self.flush(false)?;
+        self.write_summary(sync)
+    }
+
+    /// `DataEnd`, summary and footer at `pos`, for the chunks of
+    /// `chunk_indexes`; the file is cut after them.
+    fn write_summary(&mut self, sync: bool) -> Result<(), WriteFailure> {
         let mut s = Vec::with_capacity(4096);
         let at = begin(&mut s, op::DATA_END);
         put_u32(&mut s, 0);
@@ -556,6 +562,205 @@ impl McapFile {
         }
         self.pos += s.len() as u64;
         Ok(())
+    }
+
+    /// After [`finish`](Self::finish) of a file written uncompressed: write
+    /// the same file to `dest` with every chunk compressed as `to` —
+    /// header, schemas, channels and message indexes byte for byte, chunk
+    /// records re-encoded (same records, same CRC), chunk indexes and
+    /// summary re-computed — then `self` describes `dest`. Reads the chunks
+    /// back from the finished file a few at a time and compresses them on
+    /// up to [`RECOMPRESS_THREADS`] threads. `Ok(false)` (and `dest`
+    /// untouched) if there is nothing to do: `to` is none, or the file was
+    /// not written uncompressed. On error `dest` is incomplete and `self`
+    /// still describes the original, finished file.
+    pub fn recompress_into(
+        &mut self,
+        dest: File,
+        to: Compression,
+        sync: bool,
+    ) -> std::io::Result<bool> {
+        if to == Compression::None || self.compression != Compression::None {
+            return Ok(false);
+        }
+        let prelude_len = self.chunk_indexes.first().map_or(self.pos, |c| c.offset);
+        let mut prelude = vec![0u8; usize::try_from(prelude_len).map_err(std::io::Error::other)?];
+        self.file.read_exact_at(&mut prelude, 0)?;
+        dest.write_all_at(&prelude, 0)?;
+        let mut pos = prelude_len;
+        let mut indexes = Vec::with_capacity(self.chunk_indexes.len());
+        let threads = std::thread::available_parallelism()
+            .map_or(1, |n| n.get())
+            .clamp(1, RECOMPRESS_THREADS);
+        for group in self.chunk_indexes.chunks(RECOMPRESS_WINDOW) {
+            // Each chunk's Chunk record and its MessageIndex records.
+            let mut raw = Vec::with_capacity(group.len());
+            for c in group {
+                let len =
+                    usize::try_from(c.length + c.index_length).map_err(std::io::Error::other)?;
+                let mut buf = vec![0u8; len];
+                self.file.read_exact_at(&mut buf, c.offset)?;
+                raw.push(buf);
+            }
+            let parsed: Vec<RawChunk<'_>> = raw
+                .iter()
+                .zip(group)
+                .map(|(b, c)| RawChunk::parse(b, c.length))
+                .collect::<std::io::Result<_>>()?;
+            let per = parsed.len().div_ceil(threads).max(1);
+            let compressed: Vec<std::io::Result<Vec<u8>>> = std::thread::scope(|sc| {
+                let jobs: Vec<_> = parsed
+                    .chunks(per)
+                    .map(|part| {
+                        sc.spawn(move || {
+                            part.iter()
+                                .map(|p| compress_records(to, p.records))
+                                .collect::<Vec<_>>()
+                        })
+                    })
+                    .collect();
+                jobs.into_iter()
+                    .flat_map(|j| {
+                        j.join().unwrap_or_else(|_| {
+                            vec![Err(std::io::Error::other("a compression thread panicked"))]
+                        })
+                    })
+                    .collect()
+            });
+            if compressed.len() != parsed.len() {
+                return Err(std::io::Error::other("a compression thread panicked"));
+            }
+            let mut out = Vec::new();
+            for ((p, c), data) in parsed.iter().zip(group).zip(compressed) {
+                let data = data?;
+                out.clear();
+                let at = begin(&mut out, op::CHUNK);
+                put_u64(&mut out, p.start_ns);
+                put_u64(&mut out, p.end_ns);
+                put_u64(&mut out, p.records.len() as u64);
+                put_u32(&mut out, p.crc);
+                put_str(&mut out, to.mcap_name());
+                put_u64(&mut out, data.len() as u64);
+                out.extend_from_slice(&data);
+                end(&mut out, at);
+                let length = out.len() as u64;
+                out.extend_from_slice(p.indexes);
+                dest.write_all_at(&out, pos)?;
+                indexes.push(ChunkIndexRec {
+                    start_ns: c.start_ns,
+                    end_ns: c.end_ns,
+                    offset: pos,
+                    length,
+                    // Same place within the message-index block.
+                    index_offsets: c
+                        .index_offsets
+                        .iter()
+                        .map(|(id, off)| (*id, pos + length + (off - c.offset - c.length)))
+                        .collect(),
+                    index_length: c.index_length,
+                    compressed: data.len() as u64,
+                    uncompressed: c.uncompressed,
+                });
+                pos += out.len() as u64;
+            }
+        }
+        let original = std::mem::replace(&mut self.file, dest);
+        let (old_pos, old_indexes) = (
+            self.pos,
+            std::mem::replace(&mut self.chunk_indexes, indexes),
+        );
+        self.pos = pos;
+        self.compression = to;
+        if let Err(f) = self.write_summary(sync) {
+            self.file = original;
+            self.pos = old_pos;
+            self.chunk_indexes = old_indexes;
+            self.compression = Compression::None;
+            return Err(f.source);
+        }
+        Ok(true)
+    }
+}
+
+/// Threads [`McapFile::recompress_into`] compresses on (at most).
+pub const RECOMPRESS_THREADS: usize = 4;
+/// Chunks read back and compressed together (bounds the memory to a few
+/// chunk sizes).
+const RECOMPRESS_WINDOW: usize = 8;
+
+/// An uncompressed Chunk record read back, and the MessageIndex records after it.
+struct RawChunk<'a> {
+    start_ns: u64,
+    end_ns: u64,
+    crc: u32,
+    records: &'a [u8],
+    indexes: &'a [u8],
+}
+
+impl<'a> RawChunk<'a> {
+    /// `buf`: the Chunk record (`chunk_len` bytes) and its message indexes.
+    fn parse(buf: &'a [u8], chunk_len: u64) -> std::io::Result<Self> {
+        let bad = |what: &str| {
+            std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                format!("flight log: chunk read back for compression: {what}"),
+            )
+        };
+        let u64_at = |at: usize| -> std::io::Result<u64> {
+            buf.get(at..at + 8)
+                .and_then(|b| b.try_into().ok())
+                .map(u64::from_le_bytes)
+                .ok_or_else(|| bad("truncated"))
+        };
+        let u32_at = |at: usize| -> std::io::Result<u32> {
+            buf.get(at..at + 4)
+                .and_then(|b| b.try_into().ok())
+                .map(u32::from_le_bytes)
+                .ok_or_else(|| bad("truncated"))
+        };
+        if buf.first() != Some(&op::CHUNK) {
+            return Err(bad("not a Chunk record"));
+        }
+        let chunk_len = usize::try_from(chunk_len).map_err(|_| bad("too long"))?;
+        let start_ns = u64_at(9)?;
+        let end_ns = u64_at(17)?;
+        let uncompressed = u64_at(25)?;
+        let crc = u32_at(33)?;
+        let name_len = u32_at(37)? as usize;
+        if name_len != 0 {
+            return Err(bad("already compressed"));
+        }
+        let records_len = u64_at(41)?;
+        if records_len != uncompressed {
+            return Err(bad("record length differs from the uncompressed size"));
+        }
+        let from = 49usize;
+        let to = usize::try_from(records_len)
+            .ok()
+            .and_then(|n| from.checked_add(n))
+            .filter(|t| *t <= chunk_len && chunk_len <= buf.len())
+            .ok_or_else(|| bad("records overrun the chunk"))?;
+        Ok(Self {
+            start_ns,
+            end_ns,
+            crc,
+            records: &buf[from..to],
+            indexes: &buf[chunk_len..],
+        })
+    }
+}
+
+/// Compress a chunk's records (allocates; for [`McapFile::recompress_into`]).
+fn compress_records(to: Compression, records: &[u8]) -> std::io::Result<Vec<u8>> {
+    match to {
+        Compression::None => Ok(records.to_vec()),
+        Compression::Zstd => zstd::bulk::compress(records, ZSTD_LEVEL),
+        Compression::Lz4 => {
+            let mut enc = lz4::EncoderBuilder::new().level(1).build(Vec::new())?;
+            std::io::Write::write_all(&mut enc, records)?;
+            let (buf, r) = enc.finish();
+            r.map(|()| buf)
+        }
     }
 }
 

@@ -53,7 +53,8 @@ pub struct RecorderOptions {
     /// Default 1 MiB. Must be >= 1024.
     pub chunk_size_bytes: u64,
     /// Chunk compression. Default zstd (level 3, single-threaded, so the
-    /// recorder never spawns compression threads next to the flight processes).
+    /// recorder never spawns compression threads next to the flight
+    /// processes; only a deferred compression, after the flight, uses a few).
     pub compression: Compression,
     /// Message encoding. Default protobuf.
     pub encoding: Encoding,
@@ -61,6 +62,16 @@ pub struct RecorderOptions {
     /// a process crash) keeps everything up to the flush. Default false: the
     /// kernel page cache already survives a crash of the recorder process.
     pub sync_on_flush: bool,
+    /// Write the chunks uncompressed while recording and compress the whole
+    /// file with [`compression`](Self::compression) at
+    /// [`finish`](FlightRecorder::finish) (into a temporary file beside it,
+    /// on a few threads, then renamed over it). For lockstep flights, which
+    /// use every CPU: compressing during the flight slows it (measured:
+    /// the 30 s paper flight's median 0.81 → 0.60 s without it); afterwards
+    /// the CPUs are idle. While recording the file is a valid, uncompressed
+    /// MCAP (≈ 2.4× larger), as crash-safe as ever; if the compression
+    /// fails it stays so and nothing is lost. Default false.
+    pub defer_compression: bool,
 }
 
 impl Default for RecorderOptions {
@@ -72,6 +83,7 @@ impl Default for RecorderOptions {
             compression: Compression::Zstd,
             encoding: Encoding::Protobuf,
             sync_on_flush: false,
+            defer_compression: false,
         }
     }
 }
@@ -127,6 +139,26 @@ pub struct RecorderStats {
     pub first_failure_log_ns: Option<u64>,
     /// The last write error, as text.
     pub last_write_error: Option<String>,
+    /// With [`RecorderOptions::defer_compression`]: the compression at
+    /// finish, if it ran.
+    pub deferred: Option<DeferredCompression>,
+}
+
+/// What the compression at finish did ([`RecorderOptions::defer_compression`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum DeferredCompression {
+    /// The file was compressed: its size before and after, bytes, and the
+    /// wall time it took, ns.
+    Done {
+        /// Size written during the flight, bytes.
+        raw_bytes: u64,
+        /// Size of the compressed file, bytes.
+        bytes: u64,
+        /// Wall time of the compression (read back, compress, write, rename), ns.
+        wall_ns: u64,
+    },
+    /// It failed; the file stays uncompressed (valid, complete).
+    Failed(String),
 }
 
 impl RecorderStats {
@@ -179,10 +211,21 @@ impl FlightRecorder {
             path: path.clone(),
             source,
         };
-        let file = File::create(&path).map_err(io_err)?;
+        // Readable too: a deferred compression reads the chunks back.
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .open(&path)
+            .map_err(io_err)?;
         let mut mcap = McapFile::new(
             file,
-            opts.compression,
+            if opts.defer_compression {
+                Compression::None
+            } else {
+                opts.compression
+            },
             concat!("kestrel-recorder ", env!("CARGO_PKG_VERSION")),
         )
         .map_err(io_err)?;
@@ -363,8 +406,43 @@ impl FlightRecorder {
             let r = w.finish(self.opts.sync_on_flush);
             self.stats.unflushed_messages = 0;
             r.map_err(|f| self.write_failed(f))?;
+            if self.opts.defer_compression && self.opts.compression != Compression::None {
+                self.stats.deferred = Some(self.compress_now(&mut w));
+            }
         }
         Ok(())
+    }
+
+    /// The deferred compression of the finished file `w` (see
+    /// [`RecorderOptions::defer_compression`]).
+    fn compress_now(&self, w: &mut McapFile) -> DeferredCompression {
+        let t0 = crate::monotonic_ns();
+        let raw_bytes = std::fs::metadata(&self.path).map_or(0, |m| m.len());
+        let mut tmp_name = self.path.as_os_str().to_owned();
+        tmp_name.push(".compressing");
+        let tmp = PathBuf::from(tmp_name);
+        let sync = self.opts.sync_on_flush;
+        let r = (|| -> std::io::Result<()> {
+            let dest = File::create(&tmp)?;
+            w.recompress_into(dest, self.opts.compression, sync)?;
+            std::fs::rename(&tmp, &self.path)
+        })();
+        match r {
+            Ok(()) => DeferredCompression::Done {
+                raw_bytes,
+                bytes: std::fs::metadata(&self.path).map_or(0, |m| m.len()),
+                wall_ns: crate::monotonic_ns().saturating_sub(t0),
+            },
+            Err(e) => {
+                let _ = std::fs::remove_file(&tmp);
+                let why = format!(
+                    "compressing {} failed ({e}); it stays uncompressed and complete",
+                    self.path.display()
+                );
+                tracing::warn!("{why}");
+                DeferredCompression::Failed(why)
+            }
+        }
     }
 }
 

@@ -97,20 +97,34 @@ fn opts(encoding: Encoding, compression: Compression, every: u64) -> RecorderOpt
 #[test]
 fn python_mcap_decodes_every_field_of_every_channel() {
     let Some(script) = peer() else { return };
-    for (encoding, compression) in [
-        (Encoding::Protobuf, Compression::Zstd),
-        (Encoding::Protobuf, Compression::Lz4),
-        (Encoding::Protobuf, Compression::None),
-        (Encoding::Json, Compression::Zstd),
-        (Encoding::Json, Compression::Lz4),
+    for (encoding, compression, defer_compression) in [
+        (Encoding::Protobuf, Compression::Zstd, false),
+        (Encoding::Protobuf, Compression::Lz4, false),
+        (Encoding::Protobuf, Compression::None, false),
+        (Encoding::Json, Compression::Zstd, false),
+        (Encoding::Json, Compression::Lz4, false),
+        // Compressed at finish (lockstep flights): chunk and message
+        // indexes re-computed, followed by the seeking reader.
+        (Encoding::Protobuf, Compression::Zstd, true),
+        (Encoding::Json, Compression::Lz4, true),
     ] {
         let tmp = tempfile::tempdir().unwrap();
         let path = tmp.path().join("flight.mcap");
-        let mut r = FlightRecorder::create(&path, opts(encoding, compression, 100)).unwrap();
+        let o = RecorderOptions {
+            defer_compression,
+            ..opts(encoding, compression, 100)
+        };
+        let mut r = FlightRecorder::create(&path, o).unwrap();
         for k in 0..60 {
             record_all(&mut r, &set(k));
         }
         let stats = r.finish().unwrap();
+        assert_eq!(
+            matches!(stats.deferred, Some(DeferredCompression::Done { .. })),
+            defer_compression,
+            "{:?}",
+            stats.deferred
+        );
         assert_eq!(stats.total_messages, 60 * SET as u64);
         let got = python_read(&script, &path);
         assert!(got.ok, "{encoding:?}/{compression:?}: {}", got.stderr);

@@ -65,13 +65,16 @@ fn opts_no_auto_flush() -> RecorderOptions {
 
 #[test]
 fn every_message_type_round_trips() {
-    for (compression, encoding) in [
-        (Compression::Zstd, Encoding::Protobuf),
-        (Compression::Lz4, Encoding::Protobuf),
-        (Compression::None, Encoding::Protobuf),
-        (Compression::Zstd, Encoding::Json),
-        (Compression::Lz4, Encoding::Json),
-        (Compression::None, Encoding::Json),
+    for (compression, encoding, defer_compression) in [
+        (Compression::Zstd, Encoding::Protobuf, false),
+        (Compression::Lz4, Encoding::Protobuf, false),
+        (Compression::None, Encoding::Protobuf, false),
+        (Compression::Zstd, Encoding::Json, false),
+        (Compression::Lz4, Encoding::Json, false),
+        (Compression::None, Encoding::Json, false),
+        (Compression::Zstd, Encoding::Protobuf, true),
+        (Compression::Lz4, Encoding::Json, true),
+        (Compression::None, Encoding::Protobuf, true),
     ] {
         let tmp = tempfile::tempdir().unwrap();
         let path = tmp.path().join("flight.mcap");
@@ -80,6 +83,9 @@ fn every_message_type_round_trips() {
             RecorderOptions {
                 compression,
                 encoding,
+                defer_compression,
+                // Several chunks.
+                flush_every_messages: 3 * SET as u64 + 1,
                 ..RecorderOptions::default()
             },
         )
@@ -679,5 +685,193 @@ fn an_unknown_gps_figure_reads_back_as_nan_in_both_encodings() {
             "{encoding:?}: {back:?}"
         );
         assert_eq!(back.latitude_deg, 47.4);
+    }
+}
+
+/// Every message of `path` as (topic, log time, sequence, payload), read
+/// with the `mcap` crate: once as a stream, once through the summary's chunk
+/// indexes and message indexes (seeking each message by its offsets), which
+/// must agree. Also returns each chunk's compression.
+/// (topic, log time, sequence, payload) of one message.
+type Msg = (String, u64, u32, Vec<u8>);
+
+fn mcap_crate_read(path: &Path) -> (Vec<Msg>, Vec<String>) {
+    let bytes = std::fs::read(path).unwrap();
+    let stream: Vec<_> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            (
+                m.channel.topic.clone(),
+                m.log_time,
+                m.sequence,
+                m.data.to_vec(),
+            )
+        })
+        .collect();
+    let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+    let mut seeked = Vec::new();
+    let mut compression = Vec::new();
+    for ci in &summary.chunk_indexes {
+        compression.push(ci.compression.clone());
+        let indexes = summary.read_message_indexes(&bytes, ci).unwrap();
+        let mut entries: Vec<_> = indexes.values().flatten().cloned().collect();
+        entries.sort_by_key(|e| e.offset);
+        for e in &entries {
+            let m = summary.seek_message(&bytes, ci, e).unwrap();
+            seeked.push((
+                m.channel.topic.clone(),
+                m.log_time,
+                m.sequence,
+                m.data.to_vec(),
+            ));
+        }
+    }
+    assert_eq!(
+        seeked,
+        stream,
+        "{}: indexed read differs from the stream",
+        path.display()
+    );
+    let stats = summary.stats.expect("statistics");
+    assert_eq!(stats.message_count, stream.len() as u64);
+    (stream, compression)
+}
+
+/// `defer_compression`: while recording the file is an uncompressed, valid
+/// MCAP (a kill loses nothing flushed); after finish the same messages are
+/// in zstd chunks, with chunk and message indexes that a third-party reader
+/// (the `mcap` crate) follows, and no temporary file is left.
+#[test]
+fn deferred_compression_writes_raw_then_the_same_file_compressed() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sets: Vec<AllMessages> = (0..200)
+        .map(|k| all_messages(1_000_000 * k, k + 1, k as f64 * 0.37))
+        .collect();
+    let write = |name: &str, defer_compression: bool, stop_after: Option<usize>| {
+        let path = tmp.path().join(name);
+        let mut r = FlightRecorder::create(
+            &path,
+            RecorderOptions {
+                defer_compression,
+                flush_every_messages: 7 * SET as u64,
+                flush_interval_ns: u64::MAX,
+                ..RecorderOptions::default()
+            },
+        )
+        .unwrap();
+        for (i, m) in sets.iter().enumerate() {
+            if stop_after == Some(i) {
+                r.flush().unwrap();
+                return (path, None, Some(r));
+            }
+            record_all(&mut r, m);
+        }
+        (path, Some(r.finish().unwrap()), None)
+    };
+    // The reference: zstd while recording.
+    let (inline, st, _) = write("inline.mcap", false, None);
+    assert_eq!(st.unwrap().deferred, None);
+    let (want, want_comp) = mcap_crate_read(&inline);
+    assert!(
+        want_comp.len() > 20 && want_comp.iter().all(|c| c == "zstd"),
+        "{want_comp:?}"
+    );
+
+    // Mid-recording: a valid uncompressed prefix.
+    let (mid, _, live) = write("mid.mcap", true, Some(100));
+    let log = read_mcap_log(&mid).unwrap();
+    assert!(log.complete, "{:?}", log.stopped_by);
+    assert_eq!(log.messages.len(), 100 * SET);
+    let raw = std::fs::read(&mid).unwrap();
+    let mut n = 0;
+    for rec in mcap::read::LinearReader::new(&raw).unwrap() {
+        if let mcap::records::Record::Chunk { header, .. } = rec.unwrap() {
+            assert_eq!(header.compression, "", "chunk compressed while recording");
+            n += 1;
+        }
+    }
+    assert!(n >= 14, "{n} chunks");
+    drop(live);
+
+    let (deferred, st, _) = write("deferred.mcap", true, None);
+    let st = st.unwrap();
+    let Some(DeferredCompression::Done {
+        raw_bytes, bytes, ..
+    }) = st.deferred
+    else {
+        panic!("not compressed: {:?}", st.deferred);
+    };
+    let size = std::fs::metadata(&deferred).unwrap().len();
+    assert_eq!(bytes, size);
+    assert!(size * 2 < raw_bytes, "{size} vs raw {raw_bytes}");
+    let (got, comp) = mcap_crate_read(&deferred);
+    assert_eq!(
+        comp.len(),
+        want_comp.len(),
+        "same chunks as the inline file"
+    );
+    assert!(comp.iter().all(|c| c == "zstd"), "{comp:?}");
+    assert_eq!(
+        got, want,
+        "deferred file's messages differ from the inline file's"
+    );
+    // Same chunk boundaries, same zstd level: the very same bytes.
+    assert!(
+        std::fs::read(&deferred).unwrap() == std::fs::read(&inline).unwrap(),
+        "the deferred file differs from the inline one"
+    );
+    let ours = read_mcap_log(&deferred).unwrap();
+    assert!(ours.complete && ours.finished);
+    assert_eq!(ours.messages.len(), 200 * SET);
+    for (chunk, m) in ours.messages.chunks(SET).zip(&sets) {
+        check_all(chunk, m);
+    }
+    let left: Vec<_> = std::fs::read_dir(tmp.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains("compressing"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}
+
+/// A deferred compression that cannot run (here: its temporary file's name
+/// is taken by a directory) keeps the finished, uncompressed file and says
+/// so; nothing is lost.
+#[test]
+fn a_failed_deferred_compression_keeps_the_complete_raw_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = tmp.path().join("flight.mcap");
+    std::fs::create_dir(tmp.path().join("flight.mcap.compressing")).unwrap();
+    let mut r = FlightRecorder::create(
+        &path,
+        RecorderOptions {
+            defer_compression: true,
+            flush_every_messages: 5 * SET as u64,
+            ..RecorderOptions::default()
+        },
+    )
+    .unwrap();
+    let sets: Vec<AllMessages> = (0..40)
+        .map(|k| all_messages(1_000_000 * k, k + 1, k as f64))
+        .collect();
+    for m in &sets {
+        record_all(&mut r, m);
+    }
+    let st = r.finish().unwrap();
+    match &st.deferred {
+        Some(DeferredCompression::Failed(why)) => {
+            assert!(why.contains("stays uncompressed and complete"), "{why}");
+        }
+        other => panic!("expected a failure, got {other:?}"),
+    }
+    assert_eq!(st.lost_messages, 0);
+    let (got, comp) = mcap_crate_read(&path);
+    assert_eq!(got.len(), 40 * SET);
+    assert!(comp.iter().all(|c| c.is_empty()), "{comp:?}");
+    let ours = read_mcap_log(&path).unwrap();
+    assert!(ours.complete && ours.finished);
+    for (chunk, m) in ours.messages.chunks(SET).zip(&sets) {
+        check_all(chunk, m);
     }
 }

@@ -781,10 +781,40 @@ fn bench_args(args: &FlyArgs) -> Vec<OsString> {
 /// The flight-log writer thread (its stats; `None` if the log failed).
 pub type WriterHandle = std::thread::JoinHandle<Option<RecorderStats>>;
 
+/// Raw (uncompressed) flight-log bytes per plant tick assumed when deciding
+/// whether a lockstep log may be compressed at the end: the 30 s paper
+/// flight writes 32.5 MB in 30 000 ticks (1.08 kB per tick, every loop at
+/// 1 kHz); twice that for margin.
+pub const LOCKSTEP_RAW_BYTES_PER_TICK: u64 = 2_200;
+/// Largest raw log a lockstep flight writes before compressing it at the
+/// end, bytes (≈ 4 min of simulated time at 1 kHz); longer flights compress
+/// as they go.
+pub const DEFER_MAX_RAW_BYTES: u64 = 512 * 1024 * 1024;
+
+/// Whether a lockstep flight of `ticks` plant ticks compresses its log at
+/// the end ([`kestrel_recorder::RecorderOptions::defer_compression`]): its
+/// estimated raw size is at most [`DEFER_MAX_RAW_BYTES`] and the run folder's
+/// disk has room for twice that (the raw file and, while compressing, the
+/// compressed copy). Compressing during a lockstep flight takes CPU from the
+/// flight's four processes (measured: the 30 s paper flight's median 0.81 s
+/// → 0.60 s without it); after the flight the CPUs are idle.
+pub fn defer_log_compression(cfg: &StackConfig, run_dir: &Path) -> bool {
+    if cfg.stack.timing != Timing::Lockstep {
+        return false;
+    }
+    let raw = cfg
+        .duration_ticks()
+        .saturating_mul(LOCKSTEP_RAW_BYTES_PER_TICK);
+    raw <= DEFER_MAX_RAW_BYTES
+        && kestrel_recorder::free_bytes(run_dir)
+            .is_some_and(|free| free / 2 > raw.saturating_add(kestrel_recorder::RESERVE_BYTES))
+}
+
 /// Create flight.mcap (`[recorder] encoding`: protobuf by default) and start
 /// its writer thread. Compression: zstd (protobuf + zstd costs < 1 µs of CPU
 /// per message and is the smallest); JSON in lockstep: lz4, the cheapest,
-/// so the log keeps up with a fast flight.
+/// so the log keeps up with a fast flight. A lockstep flight compresses its
+/// log at the end when it fits ([`defer_log_compression`]).
 ///
 /// # Errors
 /// The file cannot be created.
@@ -808,6 +838,7 @@ pub fn start_writer(
                 kestrel_config::RecorderEncoding::Protobuf => kestrel_recorder::Encoding::Protobuf,
                 kestrel_config::RecorderEncoding::Json => kestrel_recorder::Encoding::Json,
             },
+            defer_compression: defer_log_compression(cfg, run_dir.path()),
             ..RecorderOptions::default()
         },
     )?;

@@ -297,6 +297,22 @@ pub fn print_final(r: &FinalReport<'_>) {
                 "drained, not logged"
             }
         ));
+        match &st.deferred {
+            Some(kestrel_recorder::DeferredCompression::Done {
+                raw_bytes,
+                bytes,
+                wall_ns,
+            }) => out(&format!(
+                "  flight log written uncompressed during the lockstep flight ({:.1} MB), compressed after it: {:.1} MB in {:.3} s",
+                *raw_bytes as f64 * 1e-6,
+                *bytes as f64 * 1e-6,
+                *wall_ns as f64 * 1e-9
+            )),
+            Some(kestrel_recorder::DeferredCompression::Failed(why)) => {
+                out(&format!("  WARNING: flight log: {why}"));
+            }
+            None => {}
+        }
     }
     out(&format!(
         "  trajectory {} ({} rows), summary {}, processes {}, log {}",
