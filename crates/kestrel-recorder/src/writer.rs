@@ -396,17 +396,23 @@ impl FlightRecorder {
     /// the footer. Returns the final counters. On a write error the file
     /// keeps its last flushed state (still valid) and the error says what
     /// was lost.
+    ///
+    /// With [`RecorderOptions::defer_compression`] the finished file is then
+    /// compressed ([`RecorderStats::deferred`] says how it went). Only here:
+    /// a recorder dropped without `finish` (an error path, whose caller may
+    /// still cut the file back) leaves the finished, uncompressed file.
     pub fn finish(mut self) -> Result<RecorderStats, RecorderError> {
-        self.finish_inner()?;
+        self.finish_inner(true)?;
         Ok(self.stats.clone())
     }
 
-    fn finish_inner(&mut self) -> Result<(), RecorderError> {
+    fn finish_inner(&mut self, compress: bool) -> Result<(), RecorderError> {
         if let Some(mut w) = self.file.take() {
             let r = w.finish(self.opts.sync_on_flush);
             self.stats.unflushed_messages = 0;
             r.map_err(|f| self.write_failed(f))?;
-            if self.opts.defer_compression && self.opts.compression != Compression::None {
+            if compress && self.opts.defer_compression && self.opts.compression != Compression::None
+            {
                 self.stats.deferred = Some(self.compress_now(&mut w));
             }
         }
@@ -450,7 +456,7 @@ impl Drop for FlightRecorder {
     /// Best effort clean end (errors are logged, not raised).
     fn drop(&mut self) {
         if self.file.is_some()
-            && let Err(e) = self.finish_inner()
+            && let Err(e) = self.finish_inner(false)
         {
             tracing::warn!(
                 "flight log {}: finishing on drop failed: {e}",

@@ -391,6 +391,32 @@ fn dropping_the_recorder_finishes_the_file() {
     assert_eq!(log.messages.len(), SET);
 }
 
+/// A deferred-compression recorder dropped without `finish` (an error path)
+/// finishes the file uncompressed: it does not replace the file under a
+/// caller that may still cut it back to its last good length.
+#[test]
+fn dropping_a_deferred_recorder_leaves_the_raw_file_finished() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = tmp.path().join("flight.mcap");
+    {
+        let mut r = FlightRecorder::create(
+            &path,
+            RecorderOptions {
+                defer_compression: true,
+                ..opts_no_auto_flush()
+            },
+        )
+        .unwrap();
+        record_all(&mut r, &all_messages(1, 1, 0.0));
+    }
+    let log = read_mcap_log(&path).unwrap();
+    assert!(log.complete && log.finished);
+    assert_eq!(log.messages.len(), SET);
+    let (got, comp) = mcap_crate_read(&path);
+    assert_eq!(got.len(), SET);
+    assert!(comp.iter().all(|c| c.is_empty()), "{comp:?}");
+}
+
 #[test]
 fn options_are_validated() {
     let tmp = tempfile::tempdir().unwrap();
