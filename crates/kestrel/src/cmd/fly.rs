@@ -677,6 +677,9 @@ impl Flight {
         self.report_data_loss();
         let (dead_tx, _) = mpsc::channel();
         drop(std::mem::replace(&mut self.events_tx, dead_tx));
+        // The figures come from trajectory.csv: render them while the writer
+        // finishes (a lockstep flight's log is compressed now).
+        let figures = self.render_figures(rec_end.rows);
         let mcap_stats = match self.writer.take().map(std::thread::JoinHandle::join) {
             Some(Ok(st)) => st,
             _ => {
@@ -684,7 +687,6 @@ impl Flight {
                 None
             }
         };
-        let figures = self.render_figures(rec_end.rows);
         let live = live_handle
             .lock()
             .map_err(|_| anyhow::anyhow!("recorder state poisoned"))?;
