@@ -315,13 +315,7 @@ impl McapFile {
                 &self.compressed
             }
             Compressor::Lz4 => {
-                let mut enc = lz4::EncoderBuilder::new()
-                    .level(1)
-                    .build(std::mem::take(&mut self.compressed))?;
-                std::io::Write::write_all(&mut enc, &self.chunk)?;
-                let (buf, r) = enc.finish();
-                r?;
-                self.compressed = buf;
+                self.compressed = lz4_frame(&self.chunk, std::mem::take(&mut self.compressed))?;
                 &self.compressed
             }
         };
@@ -755,13 +749,18 @@ fn compress_records(to: Compression, records: &[u8]) -> std::io::Result<Vec<u8>>
     match to {
         Compression::None => Ok(records.to_vec()),
         Compression::Zstd => zstd::bulk::compress(records, ZSTD_LEVEL),
-        Compression::Lz4 => {
-            let mut enc = lz4::EncoderBuilder::new().level(1).build(Vec::new())?;
-            std::io::Write::write_all(&mut enc, records)?;
-            let (buf, r) = enc.finish();
-            r.map(|()| buf)
-        }
+        Compression::Lz4 => lz4_frame(records, Vec::new()),
     }
+}
+
+/// `records` as one lz4 frame (level 1), written into `buf` (cleared; its
+/// allocation is reused).
+fn lz4_frame(records: &[u8], mut buf: Vec<u8>) -> std::io::Result<Vec<u8>> {
+    buf.clear();
+    let mut enc = lz4::EncoderBuilder::new().level(1).build(buf)?;
+    std::io::Write::write_all(&mut enc, records)?;
+    let (buf, r) = enc.finish();
+    r.map(|()| buf)
 }
 
 fn write_schema(out: &mut Vec<u8>, r: &SchemaRec) {
