@@ -176,7 +176,19 @@ fn same_load_ping_pong_runs_on_the_stack_topics() {
     for (i, m) in imus.iter().enumerate() {
         assert_eq!(m.header.seq, i as u64 + 1);
     }
-    assert_eq!(cmds.len() as u64, r.answers);
+    // Every answer the baseline counted reached this subscriber too; one
+    // that came after its sample's wait window (a loaded host: seen in a CI
+    // rehearsal, 170 published, 169 counted) is published but not counted,
+    // and its sample is counted lost (or was a warm-up one).
+    let late = (cmds.len() as u64)
+        .checked_sub(r.answers)
+        .unwrap_or_else(|| panic!("{} answers counted, {} published", r.answers, cmds.len()));
+    assert!(
+        late <= b.two_hop.lost() + 20,
+        "{late} late answers, {} lost samples",
+        b.two_hop.lost()
+    );
+    assert!(cmds.len() as u64 <= r.imu_sent);
     assert!(r.answers >= b.two_hop.count());
     for c in &cmds {
         let m = &imus[(c.header.seq - 1) as usize];
