@@ -788,10 +788,12 @@ pub type WriterHandle = std::thread::JoinHandle<Option<RecorderStats>>;
 /// flight writes 32.5 MB in 30 000 ticks (1.08 kB per tick, every loop at
 /// 1 kHz); twice that for margin.
 pub const LOCKSTEP_RAW_BYTES_PER_TICK: u64 = 2_200;
-/// Largest raw log a lockstep flight writes before compressing it at the
-/// end, bytes (≈ 4 min of simulated time at 1 kHz); longer flights compress
-/// as they go.
-pub const DEFER_MAX_RAW_BYTES: u64 = 512 * 1024 * 1024;
+/// Largest estimated raw log a lockstep flight writes before compressing it
+/// at the end, bytes (≈ 1 min of simulated time at 1 kHz: the 30 s paper
+/// flight's estimate is 66 MB); longer flights compress as they go, so the
+/// compression after the flight stays short (≈ 0.2 s here) and a long
+/// flight never writes hundreds of MB raw.
+pub const DEFER_MAX_RAW_BYTES: u64 = 128 * 1024 * 1024;
 
 /// Whether a lockstep flight of `ticks` plant ticks compresses its log at
 /// the end ([`kestrel_recorder::RecorderOptions::defer_compression`]): its
