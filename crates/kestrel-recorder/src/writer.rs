@@ -430,8 +430,12 @@ impl FlightRecorder {
         let sync = self.opts.sync_on_flush;
         let r = (|| -> std::io::Result<()> {
             let dest = File::create(&tmp)?;
-            w.recompress_into(dest, self.opts.compression, sync)?;
-            std::fs::rename(&tmp, &self.path)
+            if w.recompress_into(dest, self.opts.compression, sync)? {
+                std::fs::rename(&tmp, &self.path)
+            } else {
+                // Nothing was written to `dest`: never put it over the log.
+                std::fs::remove_file(&tmp)
+            }
         })();
         match r {
             Ok(()) => DeferredCompression::Done {
