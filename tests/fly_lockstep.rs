@@ -141,3 +141,48 @@ fn bad_config_starts_no_process() {
     assert!(!out2.exists());
     assert!(processes_mentioning(&inst).is_empty());
 }
+
+#[test]
+fn log_acks_records_every_stage_ack_and_the_default_log_has_none() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = repo().join("config/paper.toml");
+    let mut acks_by_run = Vec::new();
+    for (run, extra) in [(0, None), (1, Some("--log-acks"))] {
+        let out = tmp.path().join(format!("fly{run}"));
+        let inst = instance(&format!("acks{run}"));
+        let mut args = vec!["--timing", "lockstep", "--duration-s", "0.5"];
+        args.extend(extra);
+        let o = fly(&cfg, &out, &inst, &args);
+        assert_ok(&o, "kestrel fly");
+        let log = kestrel_recorder::read_mcap_log(out.join("flight.mcap")).unwrap();
+        let acks: Vec<_> = log
+            .messages
+            .iter()
+            .filter(|m| m.topic.contains("lockstep_ack"))
+            .collect();
+        acks_by_run.push(acks.len());
+        if extra.is_some() {
+            // paper.toml runs every stage at every tick: vision, guidance and
+            // attitude each acknowledge all 500 ticks.
+            let mut per_process = std::collections::BTreeMap::new();
+            for m in &acks {
+                *per_process
+                    .entry(m.value["process"].as_u64().unwrap())
+                    .or_insert(0) += 1;
+            }
+            let want: std::collections::BTreeMap<u64, usize> = [
+                kestrel_bus::msg::process_id::VISION,
+                kestrel_bus::msg::process_id::GUIDANCE,
+                kestrel_bus::msg::process_id::ATTITUDE,
+            ]
+            .into_iter()
+            .map(|p| (u64::from(p), 500))
+            .collect();
+            assert_eq!(per_process, want);
+            let stdout = String::from_utf8_lossy(&o.stdout);
+            assert!(stdout.contains("1500 lockstep acks logged"), "{stdout}");
+        }
+        assert_nothing_left(&out, &inst);
+    }
+    assert_eq!(acks_by_run[0], 0, "acks in a default log");
+}

@@ -86,7 +86,7 @@ pub struct Live {
     pub flight_t_ns: Option<u64>,
     /// Trajectory rows completed so far.
     pub rows: usize,
-    /// Lockstep acks drained.
+    /// Lockstep acks drained (subscribed only with `--log-acks`).
     pub acks_seen: u64,
     /// Samples the recorder lost to full queues, per topic.
     pub lost_by_topic: Vec<(&'static str, u64)>,
@@ -221,9 +221,16 @@ struct Subs {
 }
 
 impl Subs {
-    fn open(bus: &Bus) -> anyhow::Result<Self> {
+    fn open(bus: &Bus, log_acks: bool) -> anyhow::Result<Self> {
+        // The stages' lockstep acks only when they are logged: each
+        // subscriber costs the ack publishers a delivery at every tick on
+        // the flight's critical path (3 per tick; measured: flight median
+        // 0.61 -> 0.57 s without it, 8 runs each alternating).
         let mut acks = Vec::new();
-        for r in ["vision", "guidance", "attitude"] {
+        for r in ["vision", "guidance", "attitude"]
+            .into_iter()
+            .filter(|_| log_acks)
+        {
             acks.push(
                 bus.subscriber_on_with_buffer::<LockstepAck>(r, LockstepAck::QOS.max_buffer)?,
             );
@@ -309,7 +316,7 @@ impl Recorder {
         }
         let bus = Bus::open(&crate::process::bus_options(cfg, opts.node))
             .context("recorder: cannot open the bus")?;
-        let subs = Subs::open(&bus)?;
+        let subs = Subs::open(&bus, opts.log_acks)?;
         let ack = if lockstep {
             Some(bus.publisher_on::<LockstepAck>("recorder")?)
         } else {

@@ -286,15 +286,14 @@ pub fn print_final(r: &FinalReport<'_>) {
     ));
     if let Some(st) = r.mcap {
         out(&format!(
-            "  flight log {} ({} messages, {} lost by the recorder; {} lockstep acks {})",
+            "  flight log {} ({} messages, {} lost by the recorder; {})",
             r.files.mcap.display(),
             st.total_messages,
             r.live.lost(),
-            r.live.acks_seen,
             if r.log_acks {
-                "logged"
+                format!("{} lockstep acks logged", r.live.acks_seen)
             } else {
-                "drained, not logged"
+                "lockstep acks not recorded: --log-acks records them".to_string()
             }
         ));
         match &st.deferred {
