@@ -1073,6 +1073,17 @@ impl std::error::Error for GateRefusal {}
 /// a timing that cannot be analysed.
 pub fn gate(cfg: &StackConfig, allow_unstable: bool) -> anyhow::Result<Verdict> {
     let (v, eps_star, rho) = verdict(cfg)?;
+    decide_gate(cfg, allow_unstable, v, eps_star, rho)
+}
+
+/// Print the gate's line and refuse `unstable_as_deployed` unless `allow_unstable`.
+fn decide_gate(
+    cfg: &StackConfig,
+    allow_unstable: bool,
+    v: Verdict,
+    eps_star: f64,
+    rho: f64,
+) -> anyhow::Result<Verdict> {
     let eps = cfg.attitude_params().epsilon;
     let cmp = if eps < eps_star { "<" } else { ">=" };
     println!(
@@ -1091,6 +1102,83 @@ pub fn gate(cfg: &StackConfig, allow_unstable: bool) -> anyhow::Result<Verdict> 
         }
     }
     Ok(v)
+}
+
+/// The stability gate in two halves, for a launcher that starts its processes while the
+/// proof is searched ([`gate_begin`], then [`GateInProgress::finish`]). The launch decision
+/// ([`Verdict::UnstableAsDeployed`] or not) needs only the loop as deployed (its spectral
+/// radius, ~10 ms), and is taken before anything starts; the certificate search behind
+/// ε* (which only tells [`Verdict::Proven`] from [`Verdict::StableBeyondProof`], ~0.1 s on
+/// two cores) runs on a thread meanwhile. Same verdict, same line as [`gate`].
+#[derive(Debug)]
+pub struct GateInProgress {
+    cfg: StackConfig,
+    allow_unstable: bool,
+    /// Spectral radius of the loop as deployed (< 1: stable).
+    rho: f64,
+    /// ε* once known: computed at once for a loop unstable as deployed.
+    state: GateState,
+}
+
+#[derive(Debug)]
+enum GateState {
+    Decided(Verdict),
+    Searching(std::thread::JoinHandle<f64>),
+}
+
+/// Start the stability gate: decide now whether the configuration may fly (a loop unstable
+/// as deployed is refused here, exactly as by [`gate`], line included), and search ε* on a
+/// thread for [`GateInProgress::finish`].
+///
+/// # Errors
+/// [`GateRefusal`] for `unstable_as_deployed` without `allow_unstable`, a timing that
+/// cannot be analysed, or no thread for the search.
+pub fn gate_begin(cfg: &StackConfig, allow_unstable: bool) -> anyhow::Result<GateInProgress> {
+    let d = deployed_section(cfg, false)?;
+    let state = if d.stable {
+        let c = cfg.clone();
+        GateState::Searching(
+            std::thread::Builder::new()
+                .name("certify".into())
+                .spawn(move || epsilon_star(&c))
+                .context("cannot start the certificate search thread")?,
+        )
+    } else {
+        let eps_star = epsilon_star(cfg);
+        let v = Verdict::decide(cfg.attitude_params().epsilon, eps_star, false);
+        GateState::Decided(decide_gate(
+            cfg,
+            allow_unstable,
+            v,
+            eps_star,
+            d.spectral_radius,
+        )?)
+    };
+    Ok(GateInProgress {
+        cfg: cfg.clone(),
+        allow_unstable,
+        rho: d.spectral_radius,
+        state,
+    })
+}
+
+impl GateInProgress {
+    /// Wait for the search, print the gate's line ([`gate`]'s) and return the verdict.
+    ///
+    /// # Errors
+    /// The search thread panicked (a bug: the message says so).
+    pub fn finish(self) -> anyhow::Result<Verdict> {
+        match self.state {
+            GateState::Decided(v) => Ok(v),
+            GateState::Searching(h) => {
+                let eps_star = h
+                    .join()
+                    .map_err(|_| anyhow::anyhow!("BUG: the certificate search thread panicked"))?;
+                let v = Verdict::decide(self.cfg.attitude_params().epsilon, eps_star, true);
+                decide_gate(&self.cfg, self.allow_unstable, v, eps_star, self.rho)
+            }
+        }
+    }
 }
 
 fn opt_f(v: Option<f64>, unit: &str) -> String {

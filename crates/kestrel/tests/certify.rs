@@ -145,6 +145,34 @@ fn verdicts_for_proven_beyond_proof_and_unstable_configs() {
         certify::gate(&paper, false).unwrap(),
         Verdict::StableBeyondProof
     );
+    // The split gate of a lockstep `kestrel fly`: the same decisions, the
+    // refusal before anything could start (in `gate_begin`).
+    let refused = certify::gate_begin(&slow_camera, false).unwrap_err();
+    assert!(
+        refused.downcast_ref::<certify::GateRefusal>().is_some(),
+        "{refused:#}"
+    );
+    assert_eq!(
+        certify::gate_begin(&slow_camera, true)
+            .unwrap()
+            .finish()
+            .unwrap(),
+        Verdict::UnstableAsDeployed
+    );
+    assert_eq!(
+        certify::gate_begin(&paper, false)
+            .unwrap()
+            .finish()
+            .unwrap(),
+        Verdict::StableBeyondProof
+    );
+    assert_eq!(
+        certify::gate_begin(&proven, false)
+            .unwrap()
+            .finish()
+            .unwrap(),
+        Verdict::Proven
+    );
 }
 
 #[test]

@@ -44,6 +44,7 @@ use super::fly_report::{
 };
 use super::fly_restart::Supervisor;
 use crate::Outcome;
+use crate::certify::GateInProgress;
 use crate::process::{Role, TimingArg, load_config};
 use anyhow::{Context, bail};
 use kestrel_bus::msg::{Header, PositionSetpoint, ProcessStatus, mode, process_id};
@@ -80,9 +81,10 @@ pub struct FlyArgs {
     /// Do not render the figures at the end.
     #[arg(long)]
     pub no_plot: bool,
-    /// Also write the lockstep acks (4 per tick) to flight.mcap. Off by
-    /// default: they are pure synchronisation (the recorder still drains and
-    /// counts them) and would be ~40 % of a lockstep log's messages.
+    /// Also write the lockstep acks (3 per tick) to flight.mcap. Off by
+    /// default: they are pure synchronisation, would be ~40 % of a lockstep
+    /// log's messages, and the recorder does not even subscribe to them
+    /// without this flag (a subscriber slows every hand-over).
     #[arg(long)]
     pub log_acks: bool,
     /// Grace period between SIGTERM and SIGKILL when stopping a process, ms.
@@ -140,8 +142,8 @@ const NS_PER_MS: u64 = 1_000_000;
 /// [`Outcome::Interrupted`].
 pub fn run(args: &FlyArgs) -> anyhow::Result<Outcome> {
     let command_started = now_ns();
-    let (cfg, config_path) = validate(args)?;
-    let mut flight = Flight::start(args, cfg, config_path)?;
+    let (cfg, config_path, gate) = validate(args)?;
+    let mut flight = Flight::start(args, cfg, config_path, gate)?;
     flight.command_started = command_started;
     let mut end = flight.supervise()?;
     flight.stop();
@@ -150,8 +152,13 @@ pub fn run(args: &FlyArgs) -> anyhow::Result<Outcome> {
 }
 
 /// 1. Validate everything (configuration, overrides, the stability gate)
-///    before starting anything.
-fn validate(args: &FlyArgs) -> anyhow::Result<(StackConfig, PathBuf)> {
+///    before starting anything. A lockstep flight only takes the gate's
+///    launch decision here (the loop as deployed is stable, or
+///    `--allow-unstable`); the proof's ε* is searched on a thread while the
+///    processes start, and the flight's first tick waits for it
+///    ([`Flight::start`]): the same verdict and line, ~0.1 s less of the
+///    whole command.
+fn validate(args: &FlyArgs) -> anyhow::Result<(StackConfig, PathBuf, Option<GateInProgress>)> {
     let cfg = load_config(
         &args.config,
         args.instance.as_deref(),
@@ -165,13 +172,18 @@ fn validate(args: &FlyArgs) -> anyhow::Result<(StackConfig, PathBuf)> {
         ))
         .into());
     }
-    // The stability check (`kestrel certify`) runs before anything starts.
-    crate::certify::gate(&cfg, args.allow_unstable)?;
+    // The stability check (`kestrel certify`) decides before anything starts.
+    let gate = if cfg.stack.timing == Timing::Lockstep {
+        Some(crate::certify::gate_begin(&cfg, args.allow_unstable)?)
+    } else {
+        crate::certify::gate(&cfg, args.allow_unstable)?;
+        None
+    };
     let config_path = args
         .config
         .canonicalize()
         .with_context(|| format!("cannot resolve {}", args.config.display()))?;
-    Ok((cfg, config_path))
+    Ok((cfg, config_path, gate))
 }
 
 /// Recover the flight log of a previous flight that was killed before it
@@ -249,7 +261,12 @@ struct Flight {
 
 impl Flight {
     /// 2./3. Run folder, log, bus, recorder; then the processes.
-    fn start(args: &FlyArgs, cfg: StackConfig, config_path: PathBuf) -> anyhow::Result<Self> {
+    fn start(
+        args: &FlyArgs,
+        cfg: StackConfig,
+        config_path: PathBuf,
+        gate: Option<GateInProgress>,
+    ) -> anyhow::Result<Self> {
         let started = now_ns();
         let exe = std::env::current_exe().context("cannot find the kestrel executable")?;
         let lockstep = cfg.stack.timing == Timing::Lockstep;
@@ -326,8 +343,19 @@ impl Flight {
             bench_stop: args.bench_stop.clone(),
             cfg,
         };
-        me.announce(now_ns(), mode::NORMAL);
-        me.spawn_all()?;
+        match gate {
+            None => {
+                me.announce(now_ns(), mode::NORMAL);
+                me.spawn_all()?;
+            }
+            Some(g) => {
+                // Lockstep io starts tick 0 only once the launcher has
+                // announced itself: after the gate's search.
+                me.spawn_all()?;
+                g.finish()?;
+                me.announce(now_ns(), mode::NORMAL);
+            }
+        }
         Ok(me)
     }
 
