@@ -153,10 +153,37 @@ pub(crate) struct WriteFailure {
     pub lost_messages: u64,
 }
 
+/// A chunk compressor; a zstd one keeps its context from chunk to chunk.
 enum Compressor {
     None,
     Zstd(Box<zstd::bulk::Compressor<'static>>),
     Lz4,
+}
+
+impl Compressor {
+    fn new(compression: Compression) -> std::io::Result<Self> {
+        Ok(match compression {
+            Compression::None => Compressor::None,
+            Compression::Zstd => {
+                Compressor::Zstd(Box::new(zstd::bulk::Compressor::new(ZSTD_LEVEL)?))
+            }
+            Compression::Lz4 => Compressor::Lz4,
+        })
+    }
+
+    /// `records` compressed into `buf` (cleared; its allocation is reused).
+    fn compress_into(&mut self, records: &[u8], mut buf: Vec<u8>) -> std::io::Result<Vec<u8>> {
+        buf.clear();
+        match self {
+            Compressor::None => buf.extend_from_slice(records),
+            Compressor::Zstd(z) => {
+                buf.reserve(zstd::zstd_safe::compress_bound(records.len()));
+                z.compress_to_buffer(records, &mut buf)?;
+            }
+            Compressor::Lz4 => buf = lz4_frame(records, buf)?,
+        }
+        Ok(buf)
+    }
 }
 
 /// The low-level writer (see the module docs). Channel ids are `1..=n` in
@@ -193,13 +220,7 @@ pub(crate) struct McapFile {
 impl McapFile {
     /// Start a file: magic and Header are queued (written on the first [`flush`](Self::flush)).
     pub fn new(file: File, compression: Compression, library: &str) -> std::io::Result<Self> {
-        let compressor = match compression {
-            Compression::None => Compressor::None,
-            Compression::Zstd => {
-                Compressor::Zstd(Box::new(zstd::bulk::Compressor::new(ZSTD_LEVEL)?))
-            }
-            Compression::Lz4 => Compressor::Lz4,
-        };
+        let compressor = Compressor::new(compression)?;
         let mut out = Vec::with_capacity(1 << 16);
         out.extend_from_slice(mcap::MAGIC);
         let at = begin(&mut out, op::HEADER);
@@ -305,17 +326,11 @@ impl McapFile {
             return Ok(());
         }
         let crc = crc32fast::hash(&self.chunk);
-        self.compressed.clear();
         let data: &[u8] = match &mut self.compressor {
             Compressor::None => &self.chunk,
-            Compressor::Zstd(z) => {
-                let bound = zstd::zstd_safe::compress_bound(self.chunk.len());
-                self.compressed.reserve(bound);
-                z.compress_to_buffer(&self.chunk, &mut self.compressed)?;
-                &self.compressed
-            }
-            Compressor::Lz4 => {
-                self.compressed = lz4_frame(&self.chunk, std::mem::take(&mut self.compressed))?;
+            c => {
+                self.compressed =
+                    c.compress_into(&self.chunk, std::mem::take(&mut self.compressed))?;
                 &self.compressed
             }
         };
@@ -581,83 +596,81 @@ impl McapFile {
         let mut prelude = vec![0u8; usize::try_from(prelude_len).map_err(std::io::Error::other)?];
         self.file.read_exact_at(&mut prelude, 0)?;
         dest.write_all_at(&prelude, 0)?;
-        let mut pos = prelude_len;
-        let mut indexes = Vec::with_capacity(self.chunk_indexes.len());
         let threads = std::thread::available_parallelism()
             .map_or(1, |n| n.get())
             .clamp(1, RECOMPRESS_THREADS);
-        for group in self.chunk_indexes.chunks(RECOMPRESS_WINDOW) {
-            // Each chunk's Chunk record and its MessageIndex records.
-            let mut raw = Vec::with_capacity(group.len());
-            for c in group {
+        // One compressor per thread, kept for the whole file.
+        let mut compressors = (0..threads)
+            .map(|_| Compressor::new(to))
+            .collect::<std::io::Result<Vec<_>>>()?;
+        let mut out = Rewrite {
+            dest: &dest,
+            to,
+            pos: prelude_len,
+            indexes: Vec::with_capacity(self.chunk_indexes.len()),
+            scratch: Vec::new(),
+        };
+        // A pipeline: this thread reads the next chunks while the workers
+        // compress, and writes the results in file order; at most
+        // RECOMPRESS_WINDOW chunks are read and not yet written.
+        let (job_tx, job_rx) = std::sync::mpsc::sync_channel::<Job>(RECOMPRESS_WINDOW);
+        let job_rx = std::sync::Mutex::new(job_rx);
+        let (done_tx, done_rx) = std::sync::mpsc::channel::<Done>();
+        let file = &self.file;
+        let chunks = &self.chunk_indexes;
+        std::thread::scope(|sc| -> std::io::Result<()> {
+            for comp in &mut compressors {
+                let (job_rx, done_tx) = (&job_rx, done_tx.clone());
+                sc.spawn(move || compress_worker(comp, job_rx, &done_tx));
+            }
+            drop(done_tx);
+            let mut ready: BTreeMap<usize, Done> = BTreeMap::new();
+            let mut written = 0usize;
+            // Write every result that is next in file order (after waiting
+            // for one more if `wait`).
+            let mut drain = |ready: &mut BTreeMap<usize, Done>,
+                             written: &mut usize,
+                             wait: bool|
+             -> std::io::Result<()> {
+                if wait {
+                    let d = done_rx
+                        .recv()
+                        .map_err(|_| std::io::Error::other("the compression threads stopped"))?;
+                    ready.insert(d.index, d);
+                }
+                while let Some(d) = ready.remove(written) {
+                    let c = chunks
+                        .get(d.index)
+                        .ok_or_else(|| std::io::Error::other("chunk index out of range"))?;
+                    out.write(c, &d.raw, d.compressed?)?;
+                    *written += 1;
+                }
+                Ok(())
+            };
+            for (i, c) in chunks.iter().enumerate() {
+                while i - written >= RECOMPRESS_WINDOW {
+                    drain(&mut ready, &mut written, true)?;
+                }
                 let len =
                     usize::try_from(c.length + c.index_length).map_err(std::io::Error::other)?;
-                let mut buf = vec![0u8; len];
-                self.file.read_exact_at(&mut buf, c.offset)?;
-                raw.push(buf);
-            }
-            let parsed: Vec<RawChunk<'_>> = raw
-                .iter()
-                .zip(group)
-                .map(|(b, c)| RawChunk::parse(b, c.length))
-                .collect::<std::io::Result<_>>()?;
-            let per = parsed.len().div_ceil(threads).max(1);
-            let compressed: Vec<std::io::Result<Vec<u8>>> = std::thread::scope(|sc| {
-                let jobs: Vec<_> = parsed
-                    .chunks(per)
-                    .map(|part| {
-                        sc.spawn(move || {
-                            part.iter()
-                                .map(|p| compress_records(to, p.records))
-                                .collect::<Vec<_>>()
-                        })
+                let mut raw = vec![0u8; len];
+                file.read_exact_at(&mut raw, c.offset)?;
+                job_tx
+                    .send(Job {
+                        index: i,
+                        raw,
+                        chunk_len: c.length,
                     })
-                    .collect();
-                jobs.into_iter()
-                    .flat_map(|j| {
-                        j.join().unwrap_or_else(|_| {
-                            vec![Err(std::io::Error::other("a compression thread panicked"))]
-                        })
-                    })
-                    .collect()
-            });
-            if compressed.len() != parsed.len() {
-                return Err(std::io::Error::other("a compression thread panicked"));
+                    .map_err(|_| std::io::Error::other("the compression threads stopped"))?;
+                drain(&mut ready, &mut written, false)?;
             }
-            let mut out = Vec::new();
-            for ((p, c), data) in parsed.iter().zip(group).zip(compressed) {
-                let data = data?;
-                out.clear();
-                let at = begin(&mut out, op::CHUNK);
-                put_u64(&mut out, p.start_ns);
-                put_u64(&mut out, p.end_ns);
-                put_u64(&mut out, p.records.len() as u64);
-                put_u32(&mut out, p.crc);
-                put_str(&mut out, to.mcap_name());
-                put_u64(&mut out, data.len() as u64);
-                out.extend_from_slice(&data);
-                end(&mut out, at);
-                let length = out.len() as u64;
-                out.extend_from_slice(p.indexes);
-                dest.write_all_at(&out, pos)?;
-                indexes.push(ChunkIndexRec {
-                    start_ns: c.start_ns,
-                    end_ns: c.end_ns,
-                    offset: pos,
-                    length,
-                    // Same place within the message-index block.
-                    index_offsets: c
-                        .index_offsets
-                        .iter()
-                        .map(|(id, off)| (*id, pos + length + (off - c.offset - c.length)))
-                        .collect(),
-                    index_length: c.index_length,
-                    compressed: data.len() as u64,
-                    uncompressed: c.uncompressed,
-                });
-                pos += out.len() as u64;
+            drop(job_tx);
+            while written < chunks.len() {
+                drain(&mut ready, &mut written, true)?;
             }
-        }
+            Ok(())
+        })?;
+        let (pos, indexes) = (out.pos, out.indexes);
         let original = std::mem::replace(&mut self.file, dest);
         let (old_pos, old_indexes) = (
             self.pos,
@@ -681,6 +694,106 @@ pub const RECOMPRESS_THREADS: usize = 4;
 /// Chunks read back and compressed together (bounds the memory to a few
 /// chunk sizes).
 const RECOMPRESS_WINDOW: usize = 8;
+
+/// A chunk read back, for a compression worker.
+struct Job {
+    /// Position in the file's chunk order.
+    index: usize,
+    /// The Chunk record and its MessageIndex records.
+    raw: Vec<u8>,
+    /// Length of the Chunk record in `raw`.
+    chunk_len: u64,
+}
+
+/// A chunk compressed by a worker: its records' compressed bytes, or why not.
+struct Done {
+    index: usize,
+    raw: Vec<u8>,
+    compressed: std::io::Result<Vec<u8>>,
+}
+
+/// Compress the jobs of `jobs` until it closes, each into one [`Done`]
+/// (a panic while compressing becomes that chunk's error, so the writer
+/// never waits for a result that cannot come).
+fn compress_worker(
+    comp: &mut Compressor,
+    jobs: &std::sync::Mutex<std::sync::mpsc::Receiver<Job>>,
+    done: &std::sync::mpsc::Sender<Done>,
+) {
+    loop {
+        let job = match jobs.lock() {
+            Ok(rx) => rx.recv(),
+            Err(_) => return,
+        };
+        let Ok(job) = job else { return };
+        let compressed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            RawChunk::parse(&job.raw, job.chunk_len)
+                .and_then(|p| comp.compress_into(p.records, Vec::new()))
+        }))
+        .unwrap_or_else(|_| Err(std::io::Error::other("a compression thread panicked")));
+        if done
+            .send(Done {
+                index: job.index,
+                raw: job.raw,
+                compressed,
+            })
+            .is_err()
+        {
+            return;
+        }
+    }
+}
+
+/// The compressed file being written by [`McapFile::recompress_into`].
+struct Rewrite<'a> {
+    dest: &'a File,
+    to: Compression,
+    /// Where the next chunk goes.
+    pos: u64,
+    /// The new file's chunk indexes so far.
+    indexes: Vec<ChunkIndexRec>,
+    scratch: Vec<u8>,
+}
+
+impl Rewrite<'_> {
+    /// Write chunk `c` (read back as `raw`) with its records compressed to
+    /// `data`, then its message indexes unchanged.
+    fn write(&mut self, c: &ChunkIndexRec, raw: &[u8], data: Vec<u8>) -> std::io::Result<()> {
+        let p = RawChunk::parse(raw, c.length)?;
+        let out = &mut self.scratch;
+        out.clear();
+        let at = begin(out, op::CHUNK);
+        put_u64(out, p.start_ns);
+        put_u64(out, p.end_ns);
+        put_u64(out, p.records.len() as u64);
+        put_u32(out, p.crc);
+        put_str(out, self.to.mcap_name());
+        put_u64(out, data.len() as u64);
+        out.extend_from_slice(&data);
+        end(out, at);
+        let length = out.len() as u64;
+        out.extend_from_slice(p.indexes);
+        self.dest.write_all_at(out, self.pos)?;
+        let pos = self.pos;
+        self.indexes.push(ChunkIndexRec {
+            start_ns: c.start_ns,
+            end_ns: c.end_ns,
+            offset: pos,
+            length,
+            // Same place within the message-index block.
+            index_offsets: c
+                .index_offsets
+                .iter()
+                .map(|(id, off)| (*id, pos + length + (off - c.offset - c.length)))
+                .collect(),
+            index_length: c.index_length,
+            compressed: data.len() as u64,
+            uncompressed: c.uncompressed,
+        });
+        self.pos += out.len() as u64;
+        Ok(())
+    }
+}
 
 /// An uncompressed Chunk record read back, and the MessageIndex records after it.
 struct RawChunk<'a> {
@@ -741,15 +854,6 @@ impl<'a> RawChunk<'a> {
             records: &buf[from..to],
             indexes: &buf[chunk_len..],
         })
-    }
-}
-
-/// Compress a chunk's records (allocates; for [`McapFile::recompress_into`]).
-fn compress_records(to: Compression, records: &[u8]) -> std::io::Result<Vec<u8>> {
-    match to {
-        Compression::None => Ok(records.to_vec()),
-        Compression::Zstd => zstd::bulk::compress(records, ZSTD_LEVEL),
-        Compression::Lz4 => lz4_frame(records, Vec::new()),
     }
 }
 
