@@ -178,3 +178,46 @@ fn missing_config_file_and_bad_duration_exit_2() {
     assert_eq!(o.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("scenario.duration_s"), "{stderr}");
 }
+
+/// The pre-flight gate's certificate search is cached per (kestrel, config):
+/// the second run reads ε* from the cache, says so, and decides and flies
+/// exactly as the first; an empty KESTREL_CACHE_DIR turns the cache off.
+#[test]
+fn the_gate_caches_epsilon_star_per_config_and_flies_the_same() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cache = tmp.path().join("cache");
+    let cfg = repo().join("config/paper.toml");
+    let run = |name: &str, cache_dir: &Path| {
+        let out = tmp.path().join(name);
+        let o = Command::new(kestrel_bin())
+            .args(["sim", "--duration-s", "1", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&out)
+            .env("KESTREL_CACHE_DIR", cache_dir)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+        let line = stdout
+            .lines()
+            .find(|l| l.starts_with("certify: "))
+            .unwrap_or_else(|| panic!("no certify line in {stdout}"))
+            .to_string();
+        (line, std::fs::read(out.join("trajectory.csv")).unwrap())
+    };
+    let (first, csv1) = run("a", &cache);
+    let (second, csv2) = run("b", &cache);
+    let (off, _) = run("c", Path::new(""));
+    let cached = ", from the cache of this kestrel and config";
+    assert!(!first.contains(cached), "{first}");
+    assert!(second.contains(cached), "{second}");
+    assert_eq!(
+        second.replace(cached, ""),
+        first,
+        "same verdict, same epsilon*"
+    );
+    assert_eq!(off, first, "no cache with KESTREL_CACHE_DIR empty");
+    assert!(csv1 == csv2, "the flights differ");
+    assert_eq!(std::fs::read_dir(&cache).unwrap().count(), 1);
+}

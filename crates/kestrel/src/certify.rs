@@ -43,6 +43,7 @@ use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
+pub mod cache;
 pub mod validate;
 
 /// Schema tag of the JSON report.
@@ -1066,14 +1067,18 @@ impl std::error::Error for GateRefusal {}
 
 /// The pre-flight check of `kestrel sim` / `kestrel fly`: computes the verdict, prints one line
 /// (`certify: <verdict> (...)`) on standard output, and refuses (returns an error) a
-/// configuration that is `unstable_as_deployed` unless `allow_unstable`.
+/// configuration that is `unstable_as_deployed` unless `allow_unstable`. The verdict is
+/// [`verdict`]'s; ε* comes from the [`cache`] when this executable has searched it for this
+/// very configuration before (the line then says so).
 ///
 /// # Errors
 /// [`GateRefusal`] (exit code 2) for `unstable_as_deployed` without `allow_unstable`, or
 /// a timing that cannot be analysed.
 pub fn gate(cfg: &StackConfig, allow_unstable: bool) -> anyhow::Result<Verdict> {
-    let (v, eps_star, rho) = verdict(cfg)?;
-    decide_gate(cfg, allow_unstable, v, eps_star, rho)
+    let d = deployed_section(cfg, false)?;
+    let (eps_star, cached) = cache::epsilon_star_in(cache::dir().as_deref(), cfg, epsilon_star);
+    let v = Verdict::decide(cfg.attitude_params().epsilon, eps_star, d.stable);
+    decide_gate(cfg, allow_unstable, v, eps_star, d.spectral_radius, cached)
 }
 
 /// Print the gate's line and refuse `unstable_as_deployed` unless `allow_unstable`.
@@ -1083,11 +1088,17 @@ fn decide_gate(
     v: Verdict,
     eps_star: f64,
     rho: f64,
+    cached: bool,
 ) -> anyhow::Result<Verdict> {
     let eps = cfg.attitude_params().epsilon;
     let cmp = if eps < eps_star { "<" } else { ">=" };
+    let from = if cached {
+        ", from the cache of this kestrel and config"
+    } else {
+        ""
+    };
     println!(
-        "certify: {v} (epsilon = {eps} {cmp} epsilon* = {eps_star:.3e}; spectral radius as deployed {rho:.6} over one common period)"
+        "certify: {v} (epsilon = {eps} {cmp} epsilon* = {eps_star:.3e}{from}; spectral radius as deployed {rho:.6} over one common period)"
     );
     if v == Verdict::UnstableAsDeployed {
         if allow_unstable {
@@ -1123,7 +1134,8 @@ pub struct GateInProgress {
 #[derive(Debug)]
 enum GateState {
     Decided(Verdict),
-    Searching(std::thread::JoinHandle<f64>),
+    /// The search (or the cache lookup): ε* and whether it was cached.
+    Searching(std::thread::JoinHandle<(f64, bool)>),
 }
 
 /// Start the stability gate: decide now whether the configuration may fly (a loop unstable
@@ -1135,16 +1147,17 @@ enum GateState {
 /// cannot be analysed, or no thread for the search.
 pub fn gate_begin(cfg: &StackConfig, allow_unstable: bool) -> anyhow::Result<GateInProgress> {
     let d = deployed_section(cfg, false)?;
+    let dir = cache::dir();
     let state = if d.stable {
         let c = cfg.clone();
         GateState::Searching(
             std::thread::Builder::new()
                 .name("certify".into())
-                .spawn(move || epsilon_star(&c))
+                .spawn(move || cache::epsilon_star_in(dir.as_deref(), &c, epsilon_star))
                 .context("cannot start the certificate search thread")?,
         )
     } else {
-        let eps_star = epsilon_star(cfg);
+        let (eps_star, cached) = cache::epsilon_star_in(dir.as_deref(), cfg, epsilon_star);
         let v = Verdict::decide(cfg.attitude_params().epsilon, eps_star, false);
         GateState::Decided(decide_gate(
             cfg,
@@ -1152,6 +1165,7 @@ pub fn gate_begin(cfg: &StackConfig, allow_unstable: bool) -> anyhow::Result<Gat
             v,
             eps_star,
             d.spectral_radius,
+            cached,
         )?)
     };
     Ok(GateInProgress {
@@ -1171,11 +1185,18 @@ impl GateInProgress {
         match self.state {
             GateState::Decided(v) => Ok(v),
             GateState::Searching(h) => {
-                let eps_star = h
+                let (eps_star, cached) = h
                     .join()
                     .map_err(|_| anyhow::anyhow!("BUG: the certificate search thread panicked"))?;
                 let v = Verdict::decide(self.cfg.attitude_params().epsilon, eps_star, true);
-                decide_gate(&self.cfg, self.allow_unstable, v, eps_star, self.rho)
+                decide_gate(
+                    &self.cfg,
+                    self.allow_unstable,
+                    v,
+                    eps_star,
+                    self.rho,
+                    cached,
+                )
             }
         }
     }
