@@ -63,6 +63,16 @@ fn lockstep_equals_sim(config: &str, duration: &str, name: &str, runs: usize) {
                 .all(|c| c.compression == "zstd"),
             "chunks not all zstd"
         );
+        if config == "config/paper.toml" {
+            // Every stage runs at every tick (1 kHz): the report's counters
+            // are each process's final status (published as it stops).
+            let ticks: u64 = duration.parse::<u64>().unwrap() * 1000;
+            let procs: serde_json::Value =
+                serde_json::from_slice(&read(&out.join("processes.json"))).unwrap();
+            for p in procs.as_array().unwrap() {
+                assert_eq!(p["loops"].as_u64(), Some(ticks), "{p}");
+            }
+        }
         if config == "config/paper.toml" && duration == "30" {
             // Issue #16: the 30 s lockstep paper flight's log is at most 15 MB.
             assert!(bytes.len() <= 15_000_000, "{} bytes", bytes.len());

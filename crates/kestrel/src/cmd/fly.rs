@@ -694,6 +694,11 @@ impl Flight {
         let rec = self.recorder.take().context("recorder state lost")?;
         let live_handle = rec.live.clone();
         let rec_end = rec.finish()?;
+        // The final statuses (each process publishes one as it stops, after
+        // the supervise loop's last look): the table's counters are final.
+        if let Ok(l) = live_handle.lock() {
+            self.reports.update(&l.statuses, None, now_ns());
+        }
         let rows = self.process_rows();
         write_processes_json(
             &self.run_dir.path().join("processes.json"),
