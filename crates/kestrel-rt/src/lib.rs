@@ -43,5 +43,8 @@ pub use process::{
     signal_process,
 };
 pub use settings::{RtOutcome, RtRefusal, RtReport, RtSettings, RtSettingsError, apply};
-pub use signal::{SUPERVISOR_LOST_SIGNAL, ShutdownFlag, SupervisorWatch};
+pub use signal::{
+    FINAL_STATUS_RECORDED_SIGNAL, ReleaseFlag, SUPERVISOR_LOST_SIGNAL, ShutdownFlag,
+    SupervisorWatch,
+};
 pub use stats::{LoopSnapshot, LoopStats};

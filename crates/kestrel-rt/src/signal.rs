@@ -69,6 +69,62 @@ impl ShutdownFlag {
     }
 }
 
+/// The signal the launcher sends a process that is stopping once its final
+/// status is in the flight log: the process may drop its ports now (see
+/// [`ReleaseFlag`]).
+pub const FINAL_STATUS_RECORDED_SIGNAL: i32 = libc::SIGUSR1;
+
+/// Set when [`FINAL_STATUS_RECORDED_SIGNAL`] arrives, once
+/// [`install`](Self::install)ed. A stopping process keeps its ports (the
+/// samples of a dropped publisher vanish from its subscribers' queues) until
+/// its launcher says its final status was recorded, or a bounded linger
+/// ends ([`linger`](Self::linger)). Clones share the flag.
+#[derive(Debug, Clone, Default)]
+pub struct ReleaseFlag {
+    flag: Arc<AtomicBool>,
+}
+
+impl ReleaseFlag {
+    /// A flag no signal sets (tests; a process without a launcher).
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// A flag set by [`FINAL_STATUS_RECORDED_SIGNAL`] (which then no longer
+    /// terminates the process). Errors only if the OS refuses the handler.
+    pub fn install() -> std::io::Result<Self> {
+        let me = Self::new();
+        signal_hook::flag::register(FINAL_STATUS_RECORDED_SIGNAL, Arc::clone(&me.flag))?;
+        Ok(me)
+    }
+
+    /// `true` once released.
+    pub fn is_set(&self) -> bool {
+        self.flag.load(Ordering::Relaxed)
+    }
+
+    /// Release from code (tests).
+    pub fn release(&self) {
+        self.flag.store(true, Ordering::Relaxed);
+    }
+
+    /// Sleep until released or `max` has passed (in steps of at most 1 ms).
+    /// Returns whether it was released.
+    pub fn linger(&self, max: std::time::Duration) -> bool {
+        let end = std::time::Instant::now() + max;
+        loop {
+            if self.is_set() {
+                return true;
+            }
+            let now = std::time::Instant::now();
+            if now >= end {
+                return false;
+            }
+            std::thread::sleep((end - now).min(std::time::Duration::from_millis(1)));
+        }
+    }
+}
+
 /// The signal a supervised process asks the kernel to send it when its
 /// parent (the launcher) dies (`PR_SET_PDEATHSIG`).
 pub const SUPERVISOR_LOST_SIGNAL: i32 = libc::SIGUSR2;
@@ -121,6 +177,27 @@ impl SupervisorWatch {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_released_flag_ends_the_linger_and_an_unreleased_one_waits_it_out() {
+        let f = ReleaseFlag::new();
+        let max = std::time::Duration::from_millis(20);
+        let t = std::time::Instant::now();
+        assert!(!f.linger(max));
+        assert!(t.elapsed() >= max);
+        let g = f.clone();
+        g.release();
+        assert!(f.is_set());
+        assert!(f.linger(std::time::Duration::from_secs(3600)));
+    }
+
+    #[test]
+    fn the_release_signal_sets_the_flag_and_does_not_terminate() {
+        let f = ReleaseFlag::install().unwrap();
+        // SAFETY: raise has no preconditions; the handler is installed.
+        assert_eq!(unsafe { libc::raise(FINAL_STATUS_RECORDED_SIGNAL) }, 0);
+        assert!(f.linger(std::time::Duration::from_secs(10)));
+    }
 
     #[test]
     fn request_sets_all_clones() {

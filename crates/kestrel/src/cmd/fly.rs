@@ -677,10 +677,22 @@ impl Flight {
     ///    simulated plant moves only by io's hand-over: nothing needs the
     ///    order).
     fn stop(&mut self) {
+        let recorder = &self.recorder;
+        let recorded = |id: u32, pid: u32, since: u64| {
+            recorder
+                .as_ref()
+                .and_then(|r| r.live.lock().ok())
+                .and_then(|l| l.statuses.get(&id).copied())
+                .is_some_and(|s| {
+                    s.pid == pid && s.mode == mode::STOPPING && s.header.stamp_ns >= since
+                })
+        };
         if self.lockstep {
-            self.table.stop_all_at_once(self.grace_ms, &self.log);
+            self.table
+                .stop_all_at_once(self.grace_ms, &self.log, &recorded);
         } else {
-            self.table.stop_in_order(self.grace_ms, &self.log);
+            self.table
+                .stop_in_order(self.grace_ms, &self.log, &recorded);
         }
         if let Some(sim) = self.sim.as_mut() {
             sim.stop();

@@ -148,9 +148,16 @@ impl ProcTable {
     /// Stop the processes in [`Role::STOP_ORDER`] (attitude first: it
     /// publishes a disarmed command, motors to zero; then io, guidance,
     /// vision): SIGTERM, then SIGKILL to the process group after `grace_ms`.
-    pub fn stop_in_order(&mut self, grace_ms: u64, log: &SharedLog) {
+    /// `recorded` says when a process's final status is in the flight log
+    /// (see [`FinalStatusRecorded`]): the process is then released.
+    pub fn stop_in_order(
+        &mut self,
+        grace_ms: u64,
+        log: &SharedLog,
+        recorded: &FinalStatusRecorded<'_>,
+    ) {
         for role in Role::STOP_ORDER {
-            self.stop_one(role, grace_ms, log);
+            self.stop(&[role], grace_ms, log, recorded);
         }
     }
 
@@ -158,59 +165,79 @@ impl ProcTable {
     /// [`Role::STOP_ORDER`]), then wait for all within one `grace_ms`
     /// (SIGKILL to a process group after it). The plant is simulated and
     /// stepped only by io's hand-over, so no process needs another's final
-    /// output, and the stop costs one process's exit (its final-status
-    /// linger) instead of the sum of all four.
-    pub fn stop_all_at_once(&mut self, grace_ms: u64, log: &SharedLog) {
-        for role in Role::STOP_ORDER {
+    /// output, and the stop costs one process's exit instead of the sum of
+    /// all four.
+    pub fn stop_all_at_once(
+        &mut self,
+        grace_ms: u64,
+        log: &SharedLog,
+        recorded: &FinalStatusRecorded<'_>,
+    ) {
+        self.stop(&Role::STOP_ORDER, grace_ms, log, recorded);
+    }
+
+    /// SIGTERM to `roles` (those still running), then reap them: each is
+    /// sent [`kestrel_rt::FINAL_STATUS_RECORDED_SIGNAL`] once `recorded`
+    /// shows a final status it published after the SIGTERM (it lingers
+    /// until then, at most `FINAL_LINGER_MS`); SIGKILL to the process group
+    /// of any still running after `grace_ms`.
+    fn stop(
+        &mut self,
+        roles: &[Role],
+        grace_ms: u64,
+        log: &SharedLog,
+        recorded: &FinalStatusRecorded<'_>,
+    ) {
+        let since = now_ns();
+        // (role, pid, released)
+        let mut pending: Vec<(Role, u32, bool)> = Vec::new();
+        for &role in roles {
             if let Some(p) = self.get(role)
                 && p.status.is_none()
             {
                 let _ = kestrel_rt::signal_process(p.pid, kestrel_rt::SIGTERM);
+                pending.push((role, p.pid, false));
             }
         }
-        let deadline = now_ns() + grace_ms.saturating_mul(1_000_000);
-        for role in Role::STOP_ORDER {
-            self.reap(role, deadline, grace_ms, log);
-        }
-    }
-
-    fn stop_one(&mut self, role: Role, grace_ms: u64, log: &SharedLog) {
-        let Some(p) = self.get(role) else { return };
-        if p.status.is_some() {
-            return;
-        }
-        let _ = kestrel_rt::signal_process(p.pid, kestrel_rt::SIGTERM);
-        let deadline = now_ns() + grace_ms.saturating_mul(1_000_000);
-        self.reap(role, deadline, grace_ms, log);
-    }
-
-    /// Wait for `role` to exit until `deadline` (monotonic ns), then SIGKILL
-    /// its process group.
-    fn reap(&mut self, role: Role, deadline: u64, grace_ms: u64, log: &SharedLog) {
-        let Some(p) = self.get(role) else { return };
-        if p.status.is_some() {
-            return;
-        }
-        let pid = p.pid;
-        loop {
-            if let Ok(Some(s)) = p.child.try_wait() {
-                p.status = Some(s);
-                return;
+        let deadline = since + grace_ms.saturating_mul(1_000_000);
+        while !pending.is_empty() {
+            let late = now_ns() > deadline;
+            pending.retain_mut(|(role, pid, released)| {
+                let Some(p) = self.procs.iter_mut().find(|p| p.role == *role) else {
+                    return false;
+                };
+                if let Ok(Some(s)) = p.child.try_wait() {
+                    p.status = Some(s);
+                    return false;
+                }
+                if late {
+                    log_line(
+                        log,
+                        "launcher",
+                        &format!("{} did not stop within {grace_ms} ms: SIGKILL", role.name()),
+                    );
+                    let _ = kestrel_rt::kill_process_group(*pid, kestrel_rt::SIGKILL);
+                    p.status = p.child.wait().ok();
+                    return false;
+                }
+                if !*released && recorded(role.id(), *pid, since) {
+                    let _ =
+                        kestrel_rt::signal_process(*pid, kestrel_rt::FINAL_STATUS_RECORDED_SIGNAL);
+                    *released = true;
+                }
+                true
+            });
+            if !pending.is_empty() {
+                std::thread::sleep(STOP_POLL);
             }
-            if now_ns() > deadline {
-                log_line(
-                    log,
-                    "launcher",
-                    &format!("{} did not stop within {grace_ms} ms: SIGKILL", role.name()),
-                );
-                let _ = kestrel_rt::kill_process_group(pid, kestrel_rt::SIGKILL);
-                p.status = p.child.wait().ok();
-                return;
-            }
-            std::thread::sleep(STOP_POLL);
         }
     }
 }
+
+/// Whether the final status of process `id` (pid `pid`), published at or
+/// after `since` (monotonic ns, when it was asked to stop), is in the
+/// flight log.
+pub type FinalStatusRecorded<'a> = dyn Fn(u32, u32, u64) -> bool + 'a;
 
 impl Drop for ProcTable {
     fn drop(&mut self) {

@@ -50,7 +50,10 @@ pub fn wait_strategy(cfg: &StackConfig) -> WaitStrategy {
     }
 }
 
-/// How long a process keeps its ports after its final status, ms.
+/// How long a process keeps its ports after its final status at most, ms:
+/// until its launcher signals that the status is recorded
+/// ([`kestrel_rt::ReleaseFlag`]; a few ms), or this long (no launcher, or
+/// one that is gone).
 pub const FINAL_LINGER_MS: u64 = 30;
 
 /// What every process holds: its configuration, bus, shutdown flag, status.
@@ -64,6 +67,9 @@ pub struct Ctx {
     pub shutdown: ShutdownFlag,
     /// Whether the launcher that started this process died (parent-death signal).
     pub supervisor: SupervisorWatch,
+    /// Set when the launcher has recorded this process's final status
+    /// ([`kestrel_rt::FINAL_STATUS_RECORDED_SIGNAL`]): it may drop its ports.
+    pub released: kestrel_rt::ReleaseFlag,
     /// systemd readiness/watchdog notifications (a no-op outside systemd).
     pub notifier: kestrel_rt::watchdog::Notifier,
     /// Which process this is.
@@ -113,6 +119,10 @@ pub fn open(role: Role, args: &ProcessArgs) -> anyhow::Result<Ctx> {
     let bus = Bus::open(&bus_options(&cfg, role.name()))
         .with_context(|| format!("{}: cannot open the bus", role.name()))?;
     let shutdown = ShutdownFlag::install().context("cannot install the SIGINT/SIGTERM handler")?;
+    // Before the first status: the launcher signals only a process whose
+    // final status it has seen (the signal would otherwise terminate it).
+    let released = kestrel_rt::ReleaseFlag::install()
+        .context("cannot install the final-status-recorded (SIGUSR1) handler")?;
     // After Bus::open too: iceoryx2 installs signal handlers of its own.
     let supervisor = kestrel_rt::SupervisorWatch::install().unwrap_or_else(|e| {
         tracing::warn!(error = %e, "cannot watch the launcher (parent-death signal)");
@@ -154,6 +164,7 @@ pub fn open(role: Role, args: &ProcessArgs) -> anyhow::Result<Ctx> {
         bus,
         shutdown,
         supervisor,
+        released,
         notifier,
         role,
         lockstep,

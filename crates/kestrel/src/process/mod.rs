@@ -87,10 +87,11 @@ pub fn run(role: Role, args: &ProcessArgs) -> anyhow::Result<()> {
     ctx.status.publish(now_ns());
     tracing::info!(process = role.name(), loops = ctx.status.loops, "stopped");
     // Samples of a publisher that is gone are dropped from the subscribers'
-    // queues: keep the ports alive briefly so the launcher (which drains
-    // every 2 ms while stopping) receives the final status (best effort; the
-    // figures are for the report only).
-    std::thread::sleep(std::time::Duration::from_millis(FINAL_LINGER_MS));
+    // queues: keep the ports until the launcher (which drains every 2 ms
+    // while stopping) has recorded the final status and says so, at most
+    // FINAL_LINGER_MS (best effort; the figures are for the report only).
+    ctx.released
+        .linger(std::time::Duration::from_millis(FINAL_LINGER_MS));
     r
 }
 
