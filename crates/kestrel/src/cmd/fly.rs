@@ -751,6 +751,7 @@ impl Flight {
             live: &live,
             mcap: mcap_stats.as_ref(),
             log_acks: self.log_acks,
+            lockstep: self.lockstep,
             files: &files,
             figures,
             total_s: (now_ns() - self.command_started) as f64 * 1e-9,

@@ -198,6 +198,8 @@ pub struct FinalReport<'a> {
     pub mcap: Option<&'a RecorderStats>,
     /// Whether the acks were logged.
     pub log_acks: bool,
+    /// Whether the flight was lockstep (acks exist only then).
+    pub lockstep: bool,
     /// The files.
     pub files: &'a RunFiles,
     /// Figures rendered.
@@ -286,14 +288,15 @@ pub fn print_final(r: &FinalReport<'_>) {
     ));
     if let Some(st) = r.mcap {
         out(&format!(
-            "  flight log {} ({} messages, {} lost by the recorder; {})",
+            "  flight log {} ({} messages, {} lost by the recorder{})",
             r.files.mcap.display(),
             st.total_messages,
             r.live.lost(),
-            if r.log_acks {
-                format!("{} lockstep acks logged", r.live.acks_seen)
-            } else {
-                "lockstep acks not recorded: --log-acks records them".to_string()
+            match (r.lockstep, r.log_acks) {
+                (false, _) => String::new(),
+                (true, true) => format!("; {} lockstep acks logged", r.live.acks_seen),
+                (true, false) =>
+                    "; lockstep acks not recorded: --log-acks records them".to_string(),
             }
         ));
         match &st.deferred {
