@@ -175,6 +175,42 @@ fn angle_deg(a: [f64; 4], b: [f64; 4]) -> f64 {
 /// attitude (the R̂ the law used, ActuatorCommand) against jMAVSim's truth
 /// (HIL_STATE_QUATERNION of the IMU's step) has rms < 2° while airborne;
 /// no failsafe event; the log is complete (one truth per step, nothing lost).
+/// The events that fail a jMAVSim flight: every failsafe and every io-backend
+/// event, except short, non-fatal time skips of the simulator
+/// (`io backend: no sensor sample for N ms`): jMAVSim's lockstep steps on
+/// without its peer when the host stalls (seen in CI rehearsals on two
+/// loaded vCPUs: 4 skips of 8–24 ms in a 210 s mission, with no failsafe).
+/// Kestrel must report each skip, and does; the test tolerates them while
+/// they add up to at most 1 % of the flight's simulated time (more fails, as
+/// does any fatal one), and says how many it saw.
+fn failing_events(events: &[LogEvent], duration_s: f64) -> Vec<&LogEvent> {
+    let skip_ms = |e: &LogEvent| -> Option<u64> {
+        e.text
+            .strip_prefix("io backend: no sensor sample for ")?
+            .strip_suffix(" ms")?
+            .parse()
+            .ok()
+    };
+    let skipped_ms: u64 = events.iter().filter_map(skip_ms).sum();
+    let tolerated = (skipped_ms as f64) <= 0.01 * duration_s * 1000.0;
+    let n = events.iter().filter(|e| skip_ms(e).is_some()).count();
+    if n > 0 {
+        eprintln!(
+            "jMAVSim skipped simulated time {n} times ({skipped_ms} ms in all){}",
+            if tolerated {
+                ", tolerated (<= 1 % of the flight)"
+            } else {
+                ": too much"
+            }
+        );
+    }
+    events
+        .iter()
+        .filter(|e| e.kind == "failsafe" || e.text.contains("io backend"))
+        .filter(|e| !(tolerated && skip_ms(e).is_some()))
+        .collect()
+}
+
 #[test]
 fn takeoff_and_hover_against_jmavsim_lockstep() {
     if !JMAVSIM.available() {
@@ -198,10 +234,7 @@ fn takeoff_and_hover_against_jmavsim_lockstep() {
     assert!(stdout.contains("0 lost by the recorder"), "{stdout}");
 
     let (truth, cmds, events) = flight_log(&out);
-    let failsafes: Vec<&LogEvent> = events
-        .iter()
-        .filter(|e| e.kind == "failsafe" || e.text.contains("io backend"))
-        .collect();
+    let failsafes = failing_events(&events, duration);
     assert!(
         failsafes.is_empty(),
         "failsafe or backend events: {failsafes:#?}"
@@ -410,10 +443,7 @@ fn mission_takeoff_two_waypoints_land_disarm_against_jmavsim() {
     };
 
     let (truth, cmds, events) = flight_log(&out);
-    let bad: Vec<&LogEvent> = events
-        .iter()
-        .filter(|e| e.kind == "failsafe" || e.text.contains("io backend"))
-        .collect();
+    let bad = failing_events(&events, duration);
     assert!(bad.is_empty(), "failsafe or backend events: {bad:#?}{ctx}");
     assert!(
         events
@@ -562,4 +592,39 @@ fn fly_starts_and_stops_the_simulator_of_sim_command() {
         err.contains("--sim-command") && err.contains("px4_sim"),
         "{err}"
     );
+}
+
+/// `failing_events` (no simulator needed): short non-fatal skips are
+/// tolerated up to 1 % of the flight, everything else fails the flight.
+#[test]
+fn a_few_short_simulator_time_skips_are_tolerated_and_nothing_else() {
+    let ev = |kind: &str, text: &str| LogEvent {
+        stamp_ns: 0,
+        level: kestrel_recorder::EventLevel::Warn,
+        process: 0,
+        kind: kind.to_string(),
+        text: text.to_string(),
+    };
+    let skip = |ms: u32| {
+        ev(
+            "status",
+            &format!("io backend: no sensor sample for {ms} ms"),
+        )
+    };
+    // 4 skips, 52 ms of a 210 s flight: tolerated.
+    let few = [skip(8), skip(24), skip(12), skip(8), ev("log", "takeoff")];
+    assert!(failing_events(&few, 210.0).is_empty());
+    // The same 52 ms in a 4 s flight (> 1 %): each skip fails it.
+    assert_eq!(failing_events(&few, 4.0).len(), 4);
+    // A fatal gap, a lost link, a failsafe: never tolerated.
+    let bad = [
+        skip(8),
+        ev(
+            "status",
+            "failsafe DISARM: io backend: no sensor sample for 1000 ms",
+        ),
+        ev("status", "io backend: link or device lost"),
+        ev("failsafe", "failsafe LAND: pose timeout"),
+    ];
+    assert_eq!(failing_events(&bad, 210.0).len(), 3);
 }
