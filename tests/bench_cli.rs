@@ -574,6 +574,19 @@ fn bench_short_run_writes_complete_report() {
     let got = g["value"].as_f64().unwrap();
     assert!((got - want).abs() <= 1e-9 * want, "{g}: {got} != {want}");
     assert_eq!(g["target"].as_f64(), Some(3.0), "{g}");
+    // ... and issue #16's own reading: blocking UDS two hops over it.
+    let g = goals
+        .iter()
+        .find(|g| g["name"] == "sleep_spin.sleep_spin_3x_below_uds_block")
+        .expect("sleep_spin.sleep_spin_3x_below_uds_block goal");
+    let want = v["baselines"]["uds.block"]["two_hop"]["p50_ns"]
+        .as_f64()
+        .unwrap()
+        / spin_run["histograms"]["e2e.sensor_to_motor"]["p50_ns"]
+            .as_f64()
+            .unwrap();
+    let got = g["value"].as_f64().unwrap();
+    assert!((got - want).abs() <= 1e-9 * want, "{g}: {got} != {want}");
 
     // No process left behind: the flight processes of every run (pids in
     // processes.json) are gone.

@@ -46,7 +46,9 @@
 //! enforced): `<run>.sensor_to_motor_within_2x_raw` (≤ 2),
 //! `<run>.sensor_to_motor_p99_within_3x_raw` (≤ 3), for sleep_spin runs
 //! `<run>.sleep_spin_p50_us` (≤ 10), `<run>.sleep_spin_p99_us` (≤ 100),
-//! `<run>.sleep_spin_3x_below_uds` (≥ 3: UDS two-hop p50 over sensor→motor p50) and
+//! `<run>.sleep_spin_3x_below_uds` (≥ 3: polling UDS two-hop p50 over sensor→motor p50),
+//! `<run>.sleep_spin_3x_below_uds_block` (≥ 3: blocking UDS, issue #16's own reading;
+//! its ratio `uds_block_two_hop_vs_sensor_to_motor`) and
 //! `<run>.cpu_share_io` / `<run>.cpu_share_attitude` (≤ 0.15), `<run>.poll_p99_us`
 //! (< 10 µs, poll runs only, on `hop.imu_to_attitude`), `<run>.uds_over_kestrel` and
 //! `<run>.udp_over_kestrel` (≥ 10, two-hop p50 over sensor→motor p50).
@@ -488,6 +490,36 @@ impl BenchReport {
                     3.0,
                     ">=",
                 ));
+                // Issue #16's own reading of "≥ 3× below the UDS two-hop
+                // baseline": its p50 ≤ 10 µs target, "i.e." 3× below, is a
+                // kernel-wake-up (blocking) UDS pair of hops. The goal above
+                // compares with polling UDS, the spin's like-for-like peer.
+                let uds_block = self
+                    .baselines
+                    .get(&baseline_key(Transport::Uds, BaselineWait::Block))
+                    .filter(|b| b.two_hop.count > 0)
+                    .map(|b| b.two_hop.p50_ns);
+                let v = ratio_of(uds_block, s2m.map(|s| s.p50_ns));
+                ratios.insert(
+                    format!("{}.uds_block_two_hop_vs_sensor_to_motor", run.key),
+                    Ratio {
+                        label: "UDS two-hop (block) p50 / Kestrel sensor→motor p50".into(),
+                        numerator: format!(
+                            "baseline.{}.two_hop",
+                            baseline_key(Transport::Uds, BaselineWait::Block)
+                        ),
+                        denominator: HopId::SensorToMotor.name().into(),
+                        statistic: "p50".into(),
+                        value: v,
+                    },
+                );
+                goals.push(goal(
+                    format!("{}.sleep_spin_3x_below_uds_block", run.key),
+                    "blocking UDS two-hop p50 / sensor→motor p50 with the scheduled spin".into(),
+                    v,
+                    3.0,
+                    ">=",
+                ));
                 for p in ["io", "attitude"] {
                     goals.push(goal(
                         format!("{}.cpu_share_{p}", run.key),
@@ -685,8 +717,7 @@ impl BenchReport {
                 let v = r
                     .value
                     .map_or_else(|| "n/a".to_string(), |v| format!("{v:.1}x"));
-                let run = k.split('.').next().unwrap_or("");
-                let _ = writeln!(out, "  [{run}] {} = {v}", r.label);
+                let _ = writeln!(out, "  [{}] {} = {v}", ratio_run_key(k), r.label);
             }
         }
         if !self.goals.is_empty() {
@@ -709,6 +740,12 @@ impl BenchReport {
         }
         out
     }
+}
+
+/// The run key of a ratio key `"<run key>.<ratio name>"`: the run key may
+/// itself hold dots (`event.rt`), the ratio name never does.
+fn ratio_run_key(key: &str) -> &str {
+    key.rsplit_once('.').map_or(key, |(run, _)| run)
 }
 
 fn us(ns: u64) -> String {

@@ -259,6 +259,92 @@ fn json_has_every_documented_key_and_ratios_are_right() {
     }
 }
 
+/// The fake run of [`fake_run`] as another wait strategy and RT choice.
+fn fake_run_as(wait_strategy: WaitStrategy, rt: bool) -> RunReport {
+    let mut run = fake_run();
+    let spec = RunSpec { wait_strategy, rt };
+    run.key = spec.key();
+    run.wait_strategy = wait_strategy;
+    run
+}
+
+/// Ratio lines name their whole run key (`sleep_spin.rt`, not `sleep_spin`
+/// twice), and a scheduled-spin run is compared with blocking UDS too (issue
+/// #16's "3× below the UDS two hops") besides polling UDS.
+#[test]
+fn ratio_lines_name_the_whole_run_key_and_spin_runs_meet_blocking_uds() {
+    let spin = WaitStrategy::SleepSpin { spin_us: 100 };
+    // Synthetic baselines (no peer processes: polling pairs beside the
+    // other tests' would starve on two CPUs): UDS two hops 60 µs blocking,
+    // 30 µs polling; sensor→motor of the fake runs is 20 µs.
+    let fake = |transport, wait, two_hop_ns: u64| {
+        let stem = format!("baseline.{}", kestrel_bench::baseline_key(transport, wait));
+        let mut one_hop = LatencyHistogram::new(format!("{stem}.one_hop")).unwrap();
+        let mut two_hop = LatencyHistogram::new(format!("{stem}.two_hop")).unwrap();
+        for _ in 0..100 {
+            one_hop.record_interval(0, two_hop_ns / 2);
+            two_hop.record_interval(0, two_hop_ns);
+        }
+        kestrel_bench::BaselineResult {
+            transport,
+            wait,
+            rate_hz: 500.0,
+            message_bytes: 152,
+            one_hop,
+            two_hop,
+            peer_pid: 0,
+            parent_rt: String::new(),
+            peer_rt_applied: false,
+            interrupted: false,
+        }
+    };
+    let b = [
+        fake(Transport::Uds, BaselineWait::Block, 60_000),
+        fake(Transport::Uds, BaselineWait::Poll, 30_000),
+    ];
+    let report = BenchReport::new(
+        BenchPlan::default(),
+        vec![fake_run_as(spin, false), fake_run_as(spin, true)],
+        &b,
+    );
+    let text = report.to_terminal();
+    for key in ["sleep_spin", "sleep_spin.rt"] {
+        let line = format!("  [{key}] UDS two-hop (poll) p50 / Kestrel sensor→motor p50 = ");
+        assert_eq!(text.matches(&line).count(), 1, "{line:?} in\n{text}");
+        let block = &report.ratios[&format!("{key}.uds_block_two_hop_vs_sensor_to_motor")];
+        let v: serde_json::Value = serde_json::from_str(&report.to_json().unwrap()).unwrap();
+        let uds_block = v["baselines"]["uds.block"]["two_hop"]["p50_ns"]
+            .as_f64()
+            .unwrap();
+        let s2m = v["runs"][0]["histograms"]["e2e.sensor_to_motor"]["p50_ns"]
+            .as_f64()
+            .unwrap();
+        assert_relative_eq!(block.value.unwrap(), uds_block / s2m, max_relative = 1e-12);
+        assert_relative_eq!(block.value.unwrap(), 60.0 / 20.0, max_relative = 2e-3);
+        assert_eq!(block.numerator, "baseline.uds.block.two_hop");
+        let g = report
+            .goals
+            .iter()
+            .find(|g| g.name == format!("{key}.sleep_spin_3x_below_uds_block"))
+            .unwrap();
+        assert_eq!(g.value, block.value);
+        assert_eq!(g.met, Some(uds_block / s2m >= 3.0));
+        assert_eq!(g.target, 3.0);
+        // The polling goal stays, on the polling baseline.
+        let poll = report
+            .goals
+            .iter()
+            .find(|g| g.name == format!("{key}.sleep_spin_3x_below_uds"))
+            .unwrap();
+        let uds_poll = v["baselines"]["uds.poll"]["two_hop"]["p50_ns"]
+            .as_f64()
+            .unwrap();
+        assert_relative_eq!(poll.value.unwrap(), uds_poll / s2m, max_relative = 1e-12);
+        assert_relative_eq!(poll.value.unwrap(), 30.0 / 20.0, max_relative = 2e-3);
+        assert_eq!(poll.met, Some(false));
+    }
+}
+
 #[test]
 fn missing_baselines_give_null_ratios() {
     let report = BenchReport::new(BenchPlan::default(), vec![fake_run()], &[]);
