@@ -400,11 +400,28 @@ fn lockstep_malformed_poses_are_rejected_counted_and_do_not_change_the_flight() 
         guidance_final, injected,
         "rejections != injected malformed poses"
     );
+    // The typed reject counts guidance publishes at its exit (before its
+    // final status) reach the flight log as its one `reject_counts` event,
+    // and their reasons add up to the injected poses.
+    let counts: Vec<&serde_json::Value> = log
+        .topic("/event")
+        .iter()
+        .map(|(_, v)| v)
+        .filter(|v| v["kind"] == "reject_counts")
+        .collect();
+    assert_eq!(counts.len(), 1, "reject_counts events: {counts:?}");
+    let text = counts[0]["text"].as_str().unwrap();
+    let reasons = text
+        .strip_prefix("rejected inputs by reason: ")
+        .and_then(|t| t.split(';').next())
+        .unwrap_or_else(|| panic!("reject_counts text {text:?}"));
+    let sum: u64 = reasons
+        .split(", ")
+        .map(|r| r.rsplit_once(' ').unwrap().1.parse::<u64>().unwrap())
+        .sum();
+    assert_eq!(sum, injected, "{text}");
     let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(
-        stdout.contains("rejected inputs by reason") || stdout.contains("invalid_flag"),
-        "{stdout}"
-    );
+    assert!(stdout.contains(&format!("({reasons};")), "{stdout}");
     assert_nothing_left(&out, &inst);
 }
 

@@ -61,6 +61,12 @@ pub const FINAL_LINGER_MS: u64 = 30;
 pub struct Ctx {
     /// The validated configuration (with command-line overrides).
     pub cfg: StackConfig,
+    /// Ports a process keeps until its final linger ends (its launcher has
+    /// recorded the final status, see `released`): a publisher's samples
+    /// vanish with it, so a message published at exit (guidance's reject
+    /// counts) must outlive the final status. Declared before `bus`, so it
+    /// is dropped first.
+    pub keep_until_released: Vec<Box<dyn std::any::Any>>,
     /// This process's bus.
     pub bus: Bus,
     /// SIGINT/SIGTERM flag (installed after the bus, see [`open`]).
@@ -161,6 +167,7 @@ pub fn open(role: Role, args: &ProcessArgs) -> anyhow::Result<Ctx> {
     );
     Ok(Ctx {
         cfg,
+        keep_until_released: Vec::new(),
         bus,
         shutdown,
         supervisor,

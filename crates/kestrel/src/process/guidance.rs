@@ -30,10 +30,13 @@ pub fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     let mut node = GuidanceTask::new(node, &ctx.cfg);
     let mut ports = BusPorts::open(&ctx.bus, &node.decl())?;
     // Opened before the flight: a publisher's samples vanish with it, so it
-    // lives until the process's final linger (see `report_rejects`).
+    // lives until the process's final linger, which ends once the launcher
+    // has recorded the final status published after the counts (its
+    // recorder drains statuses before reject counts, so it holds both).
     let mut rejects = ctx.bus.publisher::<RejectCounts>()?;
     let r = super::drive(ctx, &mut node, &mut ports);
     report_rejects(ctx, node.node(), &mut rejects);
+    ctx.keep_until_released.push(Box::new(rejects));
     r
 }
 
@@ -67,6 +70,4 @@ fn report_rejects(ctx: &mut Ctx, node: &GuidanceNode, publisher: &mut Publisher<
     if let Err(e) = publisher.publish(&counts) {
         tracing::warn!(error = %e, "cannot publish the reject counts");
     }
-    // Keep the publisher (and so the sample) until the launcher drained it.
-    std::thread::sleep(std::time::Duration::from_millis(super::FINAL_LINGER_MS));
 }
