@@ -613,3 +613,18 @@ fn sim_refuses_an_unstable_config_unless_allowed_and_plots() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("trajectory.csv"));
 }
+
+/// The gate's ε* cache leaves `stack.instance` and `scenario.duration_s`
+/// out of its key (every test and bench run has its own instance): the
+/// search must then not depend on them. Checked on the search itself.
+#[test]
+fn epsilon_star_depends_on_neither_the_instance_nor_the_duration() {
+    let cfg = load("config/paper.toml");
+    let mut run = cfg.clone();
+    run.stack.instance = "another-instance".into();
+    run.scenario.duration_s = cfg.scenario.duration_s / 3.0;
+    assert_eq!(
+        certify::epsilon_star(&cfg).to_bits(),
+        certify::epsilon_star(&run).to_bits()
+    );
+}

@@ -8,7 +8,10 @@
 //! key is this executable's path, size and modification time plus the whole
 //! parsed configuration, written out in full in the file and compared in
 //! full on reading, so a rebuilt `kestrel` or any changed key (even one the
-//! search does not read) searches again. A file that cannot be read, has
+//! search does not read) searches again — except two keys that only name or
+//! bound a run and that neither the search nor the gate reads:
+//! `stack.instance` (the shared-memory namespace, unique per run for tests
+//! and `kestrel bench`) and `scenario.duration_s` (`--duration-s`). A file that cannot be read, has
 //! another key or is damaged is a miss; a cache that cannot be written is
 //! no cache (the gate never fails because of it). `kestrel certify` always
 //! searches.
@@ -41,8 +44,13 @@ pub fn dir() -> Option<PathBuf> {
         .map(|h| PathBuf::from(h).join(".cache").join("kestrel"))
 }
 
-/// What the search's result depends on: this executable and the configuration.
+/// What the search's result depends on: this executable and the
+/// configuration, without the run's instance name and duration (see the
+/// module docs).
 fn key(cfg: &StackConfig) -> Option<String> {
+    let mut cfg = cfg.clone();
+    cfg.stack.instance.clear();
+    cfg.scenario.duration_s = 0.0;
     let exe = std::env::current_exe().ok()?;
     let meta = std::fs::metadata(&exe).ok()?;
     let mtime = meta
@@ -184,6 +192,26 @@ mod tests {
         assert_eq!(
             epsilon_star_in(Some(tmp.path()), &cfg, |_| 9.0),
             (0.75, true)
+        );
+    }
+
+    #[test]
+    fn the_instance_name_and_the_duration_do_not_change_the_key() {
+        let tmp = tempfile::tempdir().unwrap();
+        let cfg = paper();
+        let _ = epsilon_star_in(Some(tmp.path()), &cfg, |_| 0.5);
+        let mut run = cfg.clone();
+        run.stack.instance = "kbench-1234-0".into();
+        run.scenario.duration_s = 7.5;
+        assert_eq!(
+            epsilon_star_in(Some(tmp.path()), &run, |_| 9.0),
+            (0.5, true)
+        );
+        // Anything else the search may read still misses: the initial state.
+        run.scenario.initial_position_m[0] += 0.25;
+        assert_eq!(
+            epsilon_star_in(Some(tmp.path()), &run, |_| 0.25),
+            (0.25, false)
         );
     }
 
