@@ -300,3 +300,97 @@ fn a_pause_of_the_whole_stack_trips_no_failsafe_and_the_flight_converges() {
     assert!(err < 0.2, "final position error {err} m >= 0.2 m\n{stdout}");
     assert_nothing_left(&out, &inst);
 }
+
+/// Field 19 (nice) of `/proc/<pid>/stat` (the kernel's own format; the
+/// command name in parentheses may hold spaces): the main thread, which
+/// runs each process's loop.
+fn kernel_nice(pid: i32) -> i32 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+    let after = &stat[stat.rfind(')').unwrap() + 2..];
+    after.split(' ').nth(16).unwrap().parse().unwrap()
+}
+
+/// `[processes.<name>] nice` is applied by `kestrel fly` too (not only as
+/// systemd's `Nice=`): while the stack flies, the kernel shows each process
+/// at the launcher's nice plus its configured one (none: unchanged), and
+/// stack.log reports it applied.
+#[test]
+fn configured_nice_values_are_applied_to_the_flying_processes() {
+    let _g = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(repo().join("config/sitl.toml"))
+        .unwrap()
+        .replace(
+            "[processes.guidance]\nmlockall = false\n",
+            "[processes.guidance]\nmlockall = false\nnice = 4\n",
+        )
+        .replace(
+            "[processes.vision]\nmlockall = false\n",
+            "[processes.vision]\nmlockall = false\nnice = 9\n",
+        );
+    assert_eq!(text.matches("\nnice = ").count(), 2, "sitl.toml changed");
+    let cfg = tmp.path().join("nice.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let out = tmp.path().join("nice");
+    let inst = instance("nice");
+    let mut child = fly_cmd(
+        &cfg,
+        &out,
+        &inst,
+        &["--timing", "realtime", "--duration-s", "120"],
+    )
+    .stdout(Stdio::piped())
+    .stderr(Stdio::null())
+    .spawn()
+    .unwrap();
+    let shared = std::sync::Arc::new(Mutex::new(String::new()));
+    let t = shared.clone();
+    let stdout = child.stdout.take().unwrap();
+    std::thread::spawn(move || {
+        for l in BufReader::new(stdout).lines().map_while(Result::ok) {
+            let mut g = t.lock().unwrap();
+            g.push_str(&l);
+            g.push('\n');
+        }
+    });
+    let log = out.join("stack.log");
+    wait_for(30.0, "the vehicle to be released", || {
+        std::fs::read_to_string(&log).is_ok_and(|l| l.contains("armed: the clock starts"))
+    });
+    let launcher = kernel_nice(child.id() as i32);
+    let line = shared.lock().unwrap().clone();
+    let pids = process_pids(&line);
+    let names = ["vision", "guidance", "attitude", "io"];
+    let line = line
+        .lines()
+        .find(|l| l.contains("processes (pid)"))
+        .unwrap();
+    let mut seen = Vec::new();
+    for (name, pid) in names.iter().zip(&pids) {
+        assert!(line.contains(&format!("{name} {pid}")), "{line}");
+        seen.push((*name, kernel_nice(*pid) - launcher));
+    }
+    // SAFETY: plain kill(2) on our own child.
+    assert_eq!(unsafe { libc_kill(child.id() as i32, 2) }, 0);
+    let status = wait_exit(&mut child, 60);
+    assert_eq!(status.code(), Some(130), "{status}");
+    assert_eq!(
+        seen,
+        [("vision", 9), ("guidance", 4), ("attitude", 0), ("io", 0)],
+        "nice relative to the launcher's"
+    );
+    let l = std::fs::read_to_string(&log).unwrap();
+    for name in ["vision", "guidance"] {
+        let rt = l
+            .lines()
+            .find(|x| x.contains("RT settings") && x.contains(&format!("process=\"{name}\"")))
+            .unwrap_or_else(|| panic!("no RT settings line of {name} in\n{l}"));
+        let want = if name == "vision" {
+            "nice=9 applied"
+        } else {
+            "nice=4 applied"
+        };
+        assert!(rt.contains(want), "{rt}");
+    }
+    assert_nothing_left(&out, &inst);
+}

@@ -201,6 +201,7 @@ impl BenchPlan {
             rt_priority: Some(self.priority),
             cpu: self.cpus.get(index).copied(),
             mlockall: true,
+            nice: None,
         }
     }
 }

@@ -587,8 +587,10 @@ pub struct ProcessSection {
     /// `WATCHDOG=1` for this long. 0 = no watchdog; otherwise in [20, 600000]. Default 1000.
     #[serde(default)]
     pub watchdog_ms: Option<u32>,
-    /// Nice value in −20..=19 for a process under normal scheduling (no `rt_priority`);
-    /// systemd `Nice=`. Default: none (0).
+    /// Nice value in −20..=19 for a process under normal scheduling (no `rt_priority`):
+    /// applied by the process to its loop thread at start (`kestrel fly`, the thin
+    /// binaries) and written as systemd `Nice=` by `kestrel install`. Default: none
+    /// (the inherited value).
     #[serde(default)]
     pub nice: Option<i32>,
 }

@@ -11,6 +11,7 @@ fn main() {
         rt_priority,
         cpu,
         mlockall,
+        nice: None,
     });
     println!("{report}");
     for (name, r) in report.refusals() {

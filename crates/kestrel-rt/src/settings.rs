@@ -22,6 +22,14 @@ pub struct RtSettings {
     /// (`mlockall(MCL_CURRENT | MCL_FUTURE)`), so the fast loop never page-faults.
     #[serde(default)]
     pub mlockall: bool,
+    /// Nice value −20..=19 of the calling thread (and of the threads it
+    /// starts afterwards) under the time-sharing scheduler; `None` keeps the
+    /// inherited one. Higher is nicer: it yields the CPU to the other
+    /// processes' wake-ups. Going below the current value needs CAP_SYS_NICE
+    /// or RLIMIT_NICE. Has no effect together with `rt_priority` (SCHED_FIFO
+    /// ignores nice), which [`RtSettings::validate`] refuses.
+    #[serde(default)]
+    pub nice: Option<i32>,
 }
 
 /// A field of [`RtSettings`] outside its allowed range.
@@ -30,15 +38,28 @@ pub enum RtSettingsError {
     /// `rt_priority` not in 1..=99.
     #[error("rt_priority = {0}: SCHED_FIFO priorities are 1..=99 (or leave rt_priority out)")]
     Priority(u8),
+    /// `nice` not in −20..=19.
+    #[error("nice = {0}: nice values are -20..=19 (or leave nice out)")]
+    Nice(i32),
+    /// `nice` together with `rt_priority`.
+    #[error("nice = {0} with rt_priority: SCHED_FIFO ignores nice (remove nice or rt_priority)")]
+    NiceWithRtPriority(i32),
 }
 
 impl RtSettings {
     /// Check the fields that can be checked without asking the OS
-    /// (`rt_priority` in 1..=99). [`apply`] also checks, and reports a bad value
-    /// as refused instead of failing; config loaders should call this first.
+    /// (`rt_priority` in 1..=99, `nice` in −20..=19 and not with
+    /// `rt_priority`). [`apply`] also checks, and reports a bad value as
+    /// refused instead of failing; config loaders should call this first.
     pub fn validate(&self) -> Result<(), RtSettingsError> {
-        match self.rt_priority {
-            Some(p) if !(1..=99).contains(&p) => Err(RtSettingsError::Priority(p)),
+        if let Some(p) = self.rt_priority
+            && !(1..=99).contains(&p)
+        {
+            return Err(RtSettingsError::Priority(p));
+        }
+        match (self.nice, self.rt_priority) {
+            (Some(n), _) if !(-20..=19).contains(&n) => Err(RtSettingsError::Nice(n)),
+            (Some(n), Some(_)) => Err(RtSettingsError::NiceWithRtPriority(n)),
             _ => Ok(()),
         }
     }
@@ -90,21 +111,27 @@ pub struct RtReport {
     pub cpu: RtOutcome,
     /// `mlockall` of the process.
     pub mlockall: RtOutcome,
+    /// Nice value of the calling thread.
+    pub nice: RtOutcome,
 }
 
 impl RtReport {
     /// `true` when nothing requested was refused.
     pub fn all_applied(&self) -> bool {
-        !self.rt_priority.is_refused() && !self.cpu.is_refused() && !self.mlockall.is_refused()
+        !self.rt_priority.is_refused()
+            && !self.cpu.is_refused()
+            && !self.mlockall.is_refused()
+            && !self.nice.is_refused()
     }
 
     /// The refused settings as `(name, refusal)`, name one of
-    /// `"rt_priority"`, `"cpu"`, `"mlockall"`.
+    /// `"rt_priority"`, `"cpu"`, `"mlockall"`, `"nice"`.
     pub fn refusals(&self) -> impl Iterator<Item = (&'static str, &RtRefusal)> {
         [
             ("rt_priority", &self.rt_priority),
             ("cpu", &self.cpu),
             ("mlockall", &self.mlockall),
+            ("nice", &self.nice),
         ]
         .into_iter()
         .filter_map(|(n, o)| match o {
@@ -115,7 +142,7 @@ impl RtReport {
 }
 
 impl fmt::Display for RtReport {
-    /// One line, e.g. `rt_priority=80 applied, cpu=1 refused (no such CPU ...), mlockall off`.
+    /// One line, e.g. `rt_priority=80 applied, cpu=1 refused (no such CPU ...), mlockall off, nice off`.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         fn one(
             f: &mut fmt::Formatter<'_>,
@@ -145,13 +172,21 @@ impl fmt::Display for RtReport {
             &self.cpu,
         )?;
         f.write_str(", ")?;
-        one(f, "mlockall", None, &self.mlockall)
+        one(f, "mlockall", None, &self.mlockall)?;
+        f.write_str(", ")?;
+        one(
+            f,
+            "nice",
+            self.requested.nice.map(|n| n.to_string()),
+            &self.nice,
+        )
     }
 }
 
 static WARNED_PRIORITY: AtomicBool = AtomicBool::new(false);
 static WARNED_CPU: AtomicBool = AtomicBool::new(false);
 static WARNED_MLOCK: AtomicBool = AtomicBool::new(false);
+static WARNED_NICE: AtomicBool = AtomicBool::new(false);
 
 fn warn_once(flag: &AtomicBool, what: &str, r: &RtRefusal) {
     if !flag.swap(true, Ordering::Relaxed) {
@@ -280,6 +315,48 @@ fn apply_cpu(cpu: usize) -> RtOutcome {
     }
 }
 
+fn apply_nice(n: i32, rt_priority: Option<u8>) -> RtOutcome {
+    let refused = |errno, reason: String, fix: &str| {
+        RtOutcome::Refused(RtRefusal {
+            errno,
+            reason,
+            fix: fix.into(),
+        })
+    };
+    if !(-20..=19).contains(&n) {
+        return refused(
+            None,
+            format!("nice {n} is outside -20..=19"),
+            "set nice to -20..=19, or remove nice from the config",
+        );
+    }
+    if rt_priority.is_some() {
+        return refused(
+            None,
+            format!("nice {n} has no effect under SCHED_FIFO (rt_priority is set)"),
+            "remove nice or rt_priority from the config",
+        );
+    }
+    // SAFETY: setpriority(PRIO_PROCESS, 0, n) changes the nice value of the
+    // calling thread only (on Linux a thread is a task and `who = 0` is the
+    // caller); it touches no memory of ours.
+    let rc = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, n) };
+    if rc == 0 {
+        return RtOutcome::Applied;
+    }
+    let err = std::io::Error::last_os_error();
+    let errno = err.raw_os_error();
+    let fix = match errno {
+        Some(libc::EACCES | libc::EPERM) => {
+            "a nice value below the current one needs CAP_SYS_NICE or root, or RLIMIT_NICE \
+             (`ulimit -e`, nice in /etc/security/limits.conf); or use a nice value >= the \
+             current one, or remove nice from the config"
+        }
+        _ => "remove nice from the config",
+    };
+    refused(errno, format!("nice {n} refused: {err}"), fix)
+}
+
 fn apply_mlockall() -> RtOutcome {
     // SAFETY: mlockall has no memory-safety preconditions.
     let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
@@ -305,8 +382,8 @@ fn apply_mlockall() -> RtOutcome {
     })
 }
 
-/// Apply `settings` to the **calling thread** (priority, CPU) and the process
-/// (mlockall). Call it from the thread that runs the loop, before the loop.
+/// Apply `settings` to the **calling thread** (priority, CPU, nice) and the
+/// process (mlockall). Call it from the thread that runs the loop, before the loop.
 ///
 /// Never fails and never panics: each refusal (EPERM, no such CPU, an RT
 /// budget of 0 in a container, an out-of-range value) is logged once per
@@ -335,11 +412,19 @@ pub fn apply(settings: &RtSettings) -> RtReport {
     if let RtOutcome::Refused(r) = &mlockall {
         warn_once(&WARNED_MLOCK, "mlockall", r);
     }
+    let nice = match settings.nice {
+        None => RtOutcome::NotRequested,
+        Some(n) => apply_nice(n, settings.rt_priority),
+    };
+    if let RtOutcome::Refused(r) = &nice {
+        warn_once(&WARNED_NICE, "nice", r);
+    }
     RtReport {
         requested: *settings,
         rt_priority,
         cpu,
         mlockall,
+        nice,
     }
 }
 
@@ -375,6 +460,97 @@ mod tests {
     }
 
     #[test]
+    fn validate_checks_nice() {
+        let nice = |n, rt_priority| RtSettings {
+            nice: Some(n),
+            rt_priority,
+            ..Default::default()
+        };
+        assert_eq!(nice(20, None).validate(), Err(RtSettingsError::Nice(20)));
+        assert_eq!(nice(-21, None).validate(), Err(RtSettingsError::Nice(-21)));
+        let e = nice(5, Some(80)).validate().unwrap_err();
+        assert_eq!(e, RtSettingsError::NiceWithRtPriority(5));
+        assert!(e.to_string().contains("remove nice or rt_priority"), "{e}");
+        assert!(nice(-20, None).validate().is_ok());
+        assert!(nice(19, None).validate().is_ok());
+    }
+
+    /// Field 19 (nice) of the kernel's `/proc/thread-self/stat` (after the
+    /// parenthesised command name, which may hold spaces).
+    fn kernel_nice_of_this_thread() -> i32 {
+        let stat = std::fs::read_to_string("/proc/thread-self/stat").unwrap();
+        let after = &stat[stat.rfind(')').unwrap() + 2..];
+        // `after` starts at field 3 (state): field 19 is its 17th.
+        after.split(' ').nth(16).unwrap().parse().unwrap()
+    }
+
+    #[test]
+    fn nice_is_applied_to_the_calling_thread_as_the_kernel_shows() {
+        let (r, seen, other) = std::thread::spawn(|| {
+            let before = kernel_nice_of_this_thread();
+            let r = apply(&RtSettings {
+                nice: Some(before + 7),
+                ..Default::default()
+            });
+            let seen = kernel_nice_of_this_thread();
+            // A thread started afterwards inherits it.
+            let other = std::thread::spawn(kernel_nice_of_this_thread)
+                .join()
+                .unwrap();
+            (r, seen - before, other - before)
+        })
+        .join()
+        .unwrap();
+        assert_eq!(r.nice, RtOutcome::Applied, "{r}");
+        assert_eq!((seen, other), (7, 7));
+        assert!(r.to_string().ends_with("applied"), "{r}");
+        assert!(r.to_string().contains(", nice="), "{r}");
+    }
+
+    #[test]
+    fn impossible_nice_is_refused_not_fatal() {
+        let r = std::thread::spawn(|| {
+            let before = kernel_nice_of_this_thread();
+            let out = apply(&RtSettings {
+                nice: Some(40),
+                ..Default::default()
+            });
+            assert_eq!(kernel_nice_of_this_thread(), before, "nothing changed");
+            out
+        })
+        .join()
+        .unwrap();
+        let RtOutcome::Refused(x) = &r.nice else {
+            panic!("{r:?}")
+        };
+        assert!(
+            x.reason.contains("nice 40 is outside -20..=19"),
+            "{}",
+            x.reason
+        );
+        assert!(x.fix.contains("remove nice"), "{}", x.fix);
+        assert_eq!(r.refusals().map(|(n, _)| n).collect::<Vec<_>>(), ["nice"]);
+        // With SCHED_FIFO requested nice is refused (it would have no effect).
+        let r = std::thread::spawn(|| {
+            apply(&RtSettings {
+                rt_priority: Some(150), // refused too: the thread stays SCHED_OTHER
+                nice: Some(3),
+                ..Default::default()
+            })
+        })
+        .join()
+        .unwrap();
+        let RtOutcome::Refused(x) = &r.nice else {
+            panic!("{r:?}")
+        };
+        assert!(
+            x.reason.contains("no effect under SCHED_FIFO"),
+            "{}",
+            x.reason
+        );
+    }
+
+    #[test]
     fn nothing_requested_is_nothing_applied() {
         let r = apply(&RtSettings::default());
         assert_eq!(r.rt_priority, RtOutcome::NotRequested);
@@ -382,7 +558,11 @@ mod tests {
         assert_eq!(r.mlockall, RtOutcome::NotRequested);
         assert!(r.all_applied());
         assert_eq!(r.refusals().count(), 0);
-        assert_eq!(r.to_string(), "rt_priority off, cpu off, mlockall off");
+        assert_eq!(r.nice, RtOutcome::NotRequested);
+        assert_eq!(
+            r.to_string(),
+            "rt_priority off, cpu off, mlockall off, nice off"
+        );
     }
 
     #[test]
@@ -393,6 +573,7 @@ mod tests {
                 rt_priority: Some(150),
                 cpu: Some(100_000),
                 mlockall: false,
+                nice: None,
             })
         })
         .join()
@@ -422,6 +603,7 @@ mod tests {
                 rt_priority: Some(1),
                 cpu: Some(0),
                 mlockall: false,
+                nice: None,
             })
         })
         .join()
@@ -443,9 +625,12 @@ mod tests {
             RtSettings {
                 rt_priority: Some(80),
                 cpu: Some(1),
-                mlockall: true
+                mlockall: true,
+                nice: None,
             }
         );
+        let s: RtSettings = toml::from_str("nice = 5").unwrap();
+        assert_eq!(s.nice, Some(5));
         let s: RtSettings = toml::from_str("").unwrap();
         assert_eq!(s, RtSettings::default());
         assert!(toml::from_str::<RtSettings>("priority = 3").is_err());

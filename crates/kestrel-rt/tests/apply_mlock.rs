@@ -9,6 +9,7 @@ fn mlockall_is_applied_or_refused_with_a_fix() {
         rt_priority: None,
         cpu: None,
         mlockall: true,
+        nice: None,
     });
     match &r.mlockall {
         RtOutcome::Applied => assert!(r.all_applied()),

@@ -139,6 +139,8 @@ pub fn open(role: Role, args: &ProcessArgs) -> anyhow::Result<Ctx> {
         rt_priority: sec.rt_priority.map(|p| u8::try_from(p).unwrap_or(u8::MAX)),
         cpu: sec.cpu,
         mlockall: sec.mlockall,
+        // Validated by the config loader (-20..=19, not with rt_priority).
+        nice: sec.nice,
     };
     let report = kestrel_rt::apply(&settings);
     tracing::info!(process = role.name(), rt = %report, "RT settings");
