@@ -19,6 +19,11 @@
 //!   measures it). A sleep-spin waiter sets its thread's timer slack to 1 ns
 //!   (Linux' default 50 µs would add up to 50 µs to every sleep).
 //!
+//! Every spinning wait (poll, the spin of sleep-spin, event mode's short
+//! tail) yields its CPU once every [`SPIN_YIELD_EVERY_NS`], so that a process
+//! queued behind the spinner on its CPU (often the very publisher it waits
+//! for) is not held off for the whole spin.
+//!
 //! Every strategy returns [`WaitOutcome::Terminated`] promptly after SIGINT or
 //! SIGTERM (blocking sleeps are cut into slices of at most
 //! [`SIGNAL_SLICE_NS`], so even a signal that lands just before the process
@@ -108,6 +113,50 @@ pub enum WaitError {
 pub const SIGNAL_SLICE_NS: u64 = 50_000_000;
 /// Spin iterations between two termination checks.
 const SPINS_PER_SIGNAL_CHECK: u32 = 4096;
+/// A spinning wait yields its CPU (`sched_yield`) once every this many ns.
+/// The process that is to publish the awaited sample may be queued on the
+/// spinner's own CPU (woken there while the other CPUs are busy): without a
+/// yield it runs only once the spin's budget ends, so the sample lands late
+/// by about that budget. Measured on the 2-vCPU VM (`kestrel bench --wait
+/// sleep_spin --rt off`, 6 s runs, alternating): sensor→motor p90 410–545 µs
+/// without yields, 50–70 µs yielding every iteration. A yield with nothing
+/// else runnable returns at once (one system call, ≈ 1 µs here).
+pub const SPIN_YIELD_EVERY_NS: u64 = 5_000;
+
+/// Spin-loop bookkeeping: iterations since the last termination check and
+/// when the spinner next yields its CPU ([`SPIN_YIELD_EVERY_NS`]).
+#[derive(Debug, Default)]
+struct Spin {
+    iterations: u32,
+    next_yield_ns: u64,
+}
+
+impl Spin {
+    /// One spin step at `now_ns`: a yield when one is due (the first step
+    /// yields), else a spin-loop hint. `true` when a termination check is due.
+    fn step(&mut self, now_ns: u64) -> bool {
+        if self.yield_due(now_ns) {
+            std::thread::yield_now();
+        } else {
+            core::hint::spin_loop();
+        }
+        self.iterations += 1;
+        if self.iterations >= SPINS_PER_SIGNAL_CHECK {
+            self.iterations = 0;
+            return true;
+        }
+        false
+    }
+
+    /// Whether the step at `now_ns` yields (and if so, schedule the next).
+    fn yield_due(&mut self, now_ns: u64) -> bool {
+        if now_ns < self.next_yield_ns {
+            return false;
+        }
+        self.next_yield_ns = now_ns.saturating_add(SPIN_YIELD_EVERY_NS);
+        true
+    }
+}
 /// Event mode: the kernel block ends this long before the deadline, ns, and
 /// the rest is spent spinning on the queues. Covers the default 50 µs timer
 /// slack of `ppoll` plus the wake-up latency (measured: 80 µs still overshot
@@ -275,7 +324,7 @@ impl Waiter {
         if self.entries.is_empty() {
             return Ok(self.sleep_until(deadline_ns));
         }
-        let mut spins = 0u32;
+        let mut spins = Spin::default();
         loop {
             if termination_requested() {
                 return Ok(WaitOutcome::Terminated);
@@ -365,7 +414,7 @@ impl Waiter {
         let spin_from = e.saturating_sub(margin).min(spin_to);
         // Late data is polled in slices of a quarter margin (at least 20 µs).
         let poll_ns = (margin / 4).max(20_000);
-        let mut spins = 0u32;
+        let mut spins = Spin::default();
         let mut late = false;
         loop {
             if termination_requested() {
@@ -536,7 +585,7 @@ impl Waiter {
             WaitStrategy::SleepSpin { spin_us } => u64::from(spin_us) * 1_000,
         };
         let spin_from = deadline_ns.saturating_sub(spin_ns);
-        let mut spins = 0u32;
+        let mut spins = Spin::default();
         loop {
             if termination_requested() {
                 return WaitOutcome::Terminated;
@@ -548,14 +597,13 @@ impl Waiter {
             if now < spin_from {
                 sleep_until_ns_or_signal(spin_from.min(now + SIGNAL_SLICE_NS));
             } else {
-                while now_ns() < deadline_ns {
-                    core::hint::spin_loop();
-                    spins += 1;
-                    if spins >= SPINS_PER_SIGNAL_CHECK {
-                        spins = 0;
-                        if termination_requested() {
-                            return WaitOutcome::Terminated;
-                        }
+                loop {
+                    let now = now_ns();
+                    if now >= deadline_ns {
+                        break;
+                    }
+                    if spins.step(now) && termination_requested() {
+                        return WaitOutcome::Terminated;
                     }
                 }
             }
@@ -582,19 +630,17 @@ fn drain_listener(e: &Entry) -> Result<(), WaitError> {
 fn spin_until_ready(
     w: &Waiter,
     deadline_ns: u64,
-    spins: &mut u32,
+    spins: &mut Spin,
 ) -> Result<Option<WaitOutcome>, WaitError> {
     loop {
         if w.any_ready()? {
             return Ok(Some(WaitOutcome::Ready));
         }
-        if now_ns() >= deadline_ns {
+        let now = now_ns();
+        if now >= deadline_ns {
             return Ok(Some(WaitOutcome::Timeout));
         }
-        core::hint::spin_loop();
-        *spins += 1;
-        if *spins >= SPINS_PER_SIGNAL_CHECK {
-            *spins = 0;
+        if spins.step(now) {
             return Ok(None);
         }
     }
@@ -609,6 +655,24 @@ mod tests {
     use std::time::Duration;
 
     static COUNTER: AtomicU32 = AtomicU32::new(0);
+
+    #[test]
+    fn a_spin_yields_at_its_first_step_and_then_every_yield_period() {
+        let mut s = Spin::default();
+        let p = SPIN_YIELD_EVERY_NS;
+        let t0 = 1_000_000;
+        let yields: Vec<u64> = [0, 1, p - 1, p, p + 1, 2 * p - 1, 2 * p, 10 * p, 10 * p + 1]
+            .into_iter()
+            .filter(|dt| s.yield_due(t0 + dt))
+            .collect();
+        assert_eq!(yields, [0, p, 2 * p, 10 * p]);
+        // Termination checks every SPINS_PER_SIGNAL_CHECK steps.
+        let mut s = Spin::default();
+        let checks = (0..3 * SPINS_PER_SIGNAL_CHECK)
+            .filter(|i| s.step(t0 + u64::from(*i)))
+            .count();
+        assert_eq!(checks, 3);
+    }
 
     const GUARD: Duration = Duration::from_secs(5); // failure guard only
 
