@@ -558,35 +558,29 @@ fn bench_short_run_writes_complete_report() {
         }
     }
     assert!(goals.iter().any(|g| g["name"] == "poll.poll_p99_us"));
-    // The scheduled spin's "≥ 3× below UDS": UDS two hops (polling, the
-    // spin's baseline) over the sleep_spin run's sensor→motor, p50.
+    // The scheduled spin's "≥ 3× below UDS": UDS two hops over the
+    // sleep_spin run's sensor→motor, p50 — polling UDS (the spin's
+    // baseline) and blocking UDS (issue #16's own reading).
     let spin_run = runs.iter().find(|r| r["key"] == "sleep_spin").unwrap();
-    let g = goals
-        .iter()
-        .find(|g| g["name"] == "sleep_spin.sleep_spin_3x_below_uds")
-        .expect("sleep_spin.sleep_spin_3x_below_uds goal");
-    let want = v["baselines"]["uds.poll"]["two_hop"]["p50_ns"]
+    let s2m = spin_run["histograms"]["e2e.sensor_to_motor"]["p50_ns"]
         .as_f64()
-        .unwrap()
-        / spin_run["histograms"]["e2e.sensor_to_motor"]["p50_ns"]
+        .unwrap();
+    for (goal, baseline) in [
+        ("sleep_spin.sleep_spin_3x_below_uds", "uds.poll"),
+        ("sleep_spin.sleep_spin_3x_below_uds_block", "uds.block"),
+    ] {
+        let g = goals
+            .iter()
+            .find(|g| g["name"] == goal)
+            .unwrap_or_else(|| panic!("{goal} goal"));
+        let want = v["baselines"][baseline]["two_hop"]["p50_ns"]
             .as_f64()
-            .unwrap();
-    let got = g["value"].as_f64().unwrap();
-    assert!((got - want).abs() <= 1e-9 * want, "{g}: {got} != {want}");
-    assert_eq!(g["target"].as_f64(), Some(3.0), "{g}");
-    // ... and issue #16's own reading: blocking UDS two hops over it.
-    let g = goals
-        .iter()
-        .find(|g| g["name"] == "sleep_spin.sleep_spin_3x_below_uds_block")
-        .expect("sleep_spin.sleep_spin_3x_below_uds_block goal");
-    let want = v["baselines"]["uds.block"]["two_hop"]["p50_ns"]
-        .as_f64()
-        .unwrap()
-        / spin_run["histograms"]["e2e.sensor_to_motor"]["p50_ns"]
-            .as_f64()
-            .unwrap();
-    let got = g["value"].as_f64().unwrap();
-    assert!((got - want).abs() <= 1e-9 * want, "{g}: {got} != {want}");
+            .unwrap()
+            / s2m;
+        let got = g["value"].as_f64().unwrap();
+        assert!((got - want).abs() <= 1e-9 * want, "{g}: {got} != {want}");
+        assert_eq!(g["target"].as_f64(), Some(3.0), "{g}");
+    }
 
     // No process left behind: the flight processes of every run (pids in
     // processes.json) are gone.

@@ -58,7 +58,17 @@ fn spawn_fly(
     out: &std::path::Path,
     inst: &str,
 ) -> (std::process::Child, std::sync::Arc<Mutex<String>>) {
-    let mut child = fly_cmd(&repo().join("config/sitl.toml"), out, inst, extra)
+    spawn_fly_with(&repo().join("config/sitl.toml"), extra, out, inst)
+}
+
+/// [`spawn_fly`] with the configuration `cfg`.
+fn spawn_fly_with(
+    cfg: &std::path::Path,
+    extra: &[&str],
+    out: &std::path::Path,
+    inst: &str,
+) -> (std::process::Child, std::sync::Arc<Mutex<String>>) {
+    let mut child = fly_cmd(cfg, out, inst, extra)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -74,6 +84,16 @@ fn spawn_fly(
         }
     });
     (child, text)
+}
+
+/// Wait until the stack in run folder `out` released the vehicle (its
+/// stack.log says the clock starts); the stack.log path.
+fn wait_released(out: &std::path::Path) -> std::path::PathBuf {
+    let log = out.join("stack.log");
+    wait_for(30.0, "the vehicle to be released", || {
+        std::fs::read_to_string(&log).is_ok_and(|l| l.contains("armed: the clock starts"))
+    });
+    log
 }
 
 fn wait_exit(child: &mut std::process::Child, timeout_s: u64) -> std::process::ExitStatus {
@@ -159,10 +179,7 @@ fn sigint_to_the_launcher_stops_the_whole_stack() {
         &out,
         &inst,
     );
-    let log = out.join("stack.log");
-    wait_for(30.0, "the vehicle to be released", || {
-        std::fs::read_to_string(&log).is_ok_and(|l| l.contains("armed: the clock starts"))
-    });
+    let log = wait_released(&out);
     assert_eq!(processes_mentioning(&inst).len(), 5); // launcher + 4
     // SAFETY: plain kill(2) on our own child.
     let rc = unsafe { libc_kill(child.id() as i32, 2) };
@@ -201,10 +218,7 @@ fn a_process_that_dies_is_reported_and_the_stack_is_stopped() {
         &out,
         &inst,
     );
-    let log = out.join("stack.log");
-    wait_for(30.0, "the vehicle to be released", || {
-        std::fs::read_to_string(&log).is_ok_and(|l| l.contains("armed: the clock starts"))
-    });
+    wait_released(&out);
     let line = text.lock().unwrap().clone();
     let pids = line
         .lines()
@@ -261,10 +275,7 @@ fn a_pause_of_the_whole_stack_trips_no_failsafe_and_the_flight_converges() {
     let out = tmp.path().join("pause");
     let inst = instance("pause");
     let (mut child, text) = spawn_fly(&["--timing", "realtime", "--duration-s", "20"], &out, &inst);
-    let log = out.join("stack.log");
-    wait_for(30.0, "the vehicle to be released", || {
-        std::fs::read_to_string(&log).is_ok_and(|l| l.contains("armed: the clock starts"))
-    });
+    wait_released(&out);
     let pids = process_pids(&text.lock().unwrap());
     assert_eq!(pids.len(), 4, "{pids:?}");
     // Mid-flight (the vehicle near the setpoint, still settling): stop the
@@ -333,30 +344,13 @@ fn configured_nice_values_are_applied_to_the_flying_processes() {
     std::fs::write(&cfg, text).unwrap();
     let out = tmp.path().join("nice");
     let inst = instance("nice");
-    let mut child = fly_cmd(
+    let (mut child, shared) = spawn_fly_with(
         &cfg,
+        &["--timing", "realtime", "--duration-s", "120"],
         &out,
         &inst,
-        &["--timing", "realtime", "--duration-s", "120"],
-    )
-    .stdout(Stdio::piped())
-    .stderr(Stdio::null())
-    .spawn()
-    .unwrap();
-    let shared = std::sync::Arc::new(Mutex::new(String::new()));
-    let t = shared.clone();
-    let stdout = child.stdout.take().unwrap();
-    std::thread::spawn(move || {
-        for l in BufReader::new(stdout).lines().map_while(Result::ok) {
-            let mut g = t.lock().unwrap();
-            g.push_str(&l);
-            g.push('\n');
-        }
-    });
-    let log = out.join("stack.log");
-    wait_for(30.0, "the vehicle to be released", || {
-        std::fs::read_to_string(&log).is_ok_and(|l| l.contains("armed: the clock starts"))
-    });
+    );
+    let log = wait_released(&out);
     let launcher = kernel_nice(child.id() as i32);
     let line = shared.lock().unwrap().clone();
     let pids = process_pids(&line);
