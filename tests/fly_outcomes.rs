@@ -13,7 +13,6 @@ use fly_support::*;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::{Arc, Mutex};
 
 unsafe extern "C" {
     #[link_name = "kill"]
@@ -29,27 +28,14 @@ fn signal(child: &Child, sig: i32) {
     assert_eq!(rc, 0);
 }
 
-/// Spawn a command with stdout collected into a shared string.
-fn spawn_collect(mut cmd: Command) -> (Child, Arc<Mutex<String>>) {
+/// Spawn a command with stdout collected as it comes.
+fn spawn_collect(mut cmd: Command) -> (Child, Collected) {
     let mut child = cmd
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let text = Arc::new(Mutex::new(String::new()));
-    let mut out = child.stdout.take().unwrap();
-    let t = text.clone();
-    std::thread::spawn(move || {
-        let mut buf = [0u8; 4096];
-        while let Ok(n) = out.read(&mut buf) {
-            if n == 0 {
-                break;
-            }
-            t.lock()
-                .unwrap()
-                .push_str(&String::from_utf8_lossy(&buf[..n]));
-        }
-    });
+    let text = Collected::start(&mut child);
     (child, text)
 }
 
@@ -99,7 +85,7 @@ fn interrupt_lockstep(name: &str, signals: &[i32], want_code: i32, want_name: &s
     }
     let status = wait_exit(&mut child, 60.0);
     let stderr = stderr_of(&mut child);
-    let stdout = text.lock().unwrap().clone();
+    let stdout = text.all(30.0);
     assert_eq!(
         status.code(),
         Some(want_code),
@@ -317,11 +303,11 @@ fn record_runs_as_its_own_process_and_recovers_a_previous_log() {
         .arg(&dir);
     let (mut child, text) = spawn_collect(cmd);
     wait_for(30.0, "the recorder to start", || {
-        text.lock().unwrap().contains("kestrel record: instance")
+        text.so_far().contains("kestrel record: instance")
     });
     signal(&child, SIGTERM);
     let status = wait_exit(&mut child, 30.0);
-    let stdout = text.lock().unwrap().clone();
+    let stdout = text.all(30.0);
     let stderr = stderr_of(&mut child);
     assert_eq!(status.code(), Some(0), "{stdout}\n{stderr}");
     assert!(stdout.contains("stopped by SIGTERM"), "{stdout}");

@@ -8,7 +8,6 @@
 
 mod fly_support;
 use fly_support::*;
-use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
@@ -52,12 +51,12 @@ fn realtime_sitl_converges_at_configured_rates_and_leaves_nothing() {
     assert_nothing_left(&out, &inst);
 }
 
-/// Reads the launcher's stdout lines into a shared buffer.
+/// Spawn `kestrel fly` on sitl.toml with its stdout collected as it comes.
 fn spawn_fly(
     extra: &[&str],
     out: &std::path::Path,
     inst: &str,
-) -> (std::process::Child, std::sync::Arc<Mutex<String>>) {
+) -> (std::process::Child, Collected) {
     spawn_fly_with(&repo().join("config/sitl.toml"), extra, out, inst)
 }
 
@@ -67,22 +66,13 @@ fn spawn_fly_with(
     extra: &[&str],
     out: &std::path::Path,
     inst: &str,
-) -> (std::process::Child, std::sync::Arc<Mutex<String>>) {
+) -> (std::process::Child, Collected) {
     let mut child = fly_cmd(cfg, out, inst, extra)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let text = std::sync::Arc::new(Mutex::new(String::new()));
-    let t = text.clone();
-    let stdout = child.stdout.take().unwrap();
-    std::thread::spawn(move || {
-        for l in BufReader::new(stdout).lines().map_while(Result::ok) {
-            let mut g = t.lock().unwrap();
-            g.push_str(&l);
-            g.push('\n');
-        }
-    });
+    let text = Collected::start(&mut child);
     (child, text)
 }
 
@@ -118,7 +108,7 @@ fn goto_moves_the_vehicle_to_the_new_setpoint() {
     let inst = instance("goto");
     let (mut child, text) = spawn_fly(&["--timing", "realtime", "--duration-s", "30"], &out, &inst);
     wait_for(30.0, "the launcher to start the processes", || {
-        text.lock().unwrap().contains("processes (pid)")
+        text.so_far().contains("processes (pid)")
     });
     // Bad requests are refused before anything is sent.
     let bad = Command::new(kestrel_bin())
@@ -150,7 +140,7 @@ fn goto_moves_the_vehicle_to_the_new_setpoint() {
     assert_ok(&o, "kestrel goto");
     assert!(String::from_utf8_lossy(&o.stdout).contains("applied"));
     let status = wait_exit(&mut child, 120);
-    let stdout = text.lock().unwrap().clone();
+    let stdout = text.all(30.0);
     assert!(status.success(), "{status}\n{stdout}");
     let s = summary_json(&out);
     let p = s["final_state"]["position_m"].as_array().unwrap();
@@ -185,7 +175,7 @@ fn sigint_to_the_launcher_stops_the_whole_stack() {
     let rc = unsafe { libc_kill(child.id() as i32, 2) };
     assert_eq!(rc, 0);
     let status = wait_exit(&mut child, 60);
-    let stdout = text.lock().unwrap().clone();
+    let stdout = text.all(30.0);
     // Interrupted by SIGINT after a clean stop: 130 (README, exit codes).
     assert_eq!(status.code(), Some(130), "{status}\n{stdout}");
     assert!(stdout.contains("interrupted (SIGINT)"), "{stdout}");
@@ -219,7 +209,7 @@ fn a_process_that_dies_is_reported_and_the_stack_is_stopped() {
         &inst,
     );
     wait_released(&out);
-    let line = text.lock().unwrap().clone();
+    let line = text.so_far();
     let pids = line
         .lines()
         .find(|l| l.contains("processes (pid)"))
@@ -276,7 +266,7 @@ fn a_pause_of_the_whole_stack_trips_no_failsafe_and_the_flight_converges() {
     let inst = instance("pause");
     let (mut child, text) = spawn_fly(&["--timing", "realtime", "--duration-s", "20"], &out, &inst);
     wait_released(&out);
-    let pids = process_pids(&text.lock().unwrap());
+    let pids = process_pids(&text.so_far());
     assert_eq!(pids.len(), 4, "{pids:?}");
     // Mid-flight (the vehicle near the setpoint, still settling): stop the
     // launcher and all four processes for 300 ms (6 command timeouts).
@@ -292,7 +282,7 @@ fn a_pause_of_the_whole_stack_trips_no_failsafe_and_the_flight_converges() {
         assert_eq!(unsafe { libc_kill(*p, 18) }, 0, "SIGCONT {p}");
     }
     let status = wait_exit(&mut child, 120);
-    let stdout = text.lock().unwrap().clone();
+    let stdout = text.all(30.0);
     assert!(status.success(), "{status}\n{stdout}");
     // The pause happened where it matters: io missed its ~300 plant deadlines.
     let io = processes_json(&out)
@@ -352,7 +342,7 @@ fn configured_nice_values_are_applied_to_the_flying_processes() {
     );
     let log = wait_released(&out);
     let launcher = kernel_nice(child.id() as i32);
-    let line = shared.lock().unwrap().clone();
+    let line = shared.so_far();
     let pids = process_pids(&line);
     let names = ["vision", "guidance", "attitude", "io"];
     let line = line

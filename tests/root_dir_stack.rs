@@ -5,10 +5,8 @@
 
 mod fly_support;
 use fly_support::*;
-use std::io::{BufRead, BufReader};
 use std::os::unix::fs::PermissionsExt;
 use std::process::{Command, Stdio};
-use std::sync::{Arc, Mutex};
 
 /// Paths process `pid` holds open: file descriptors, memory maps, and the
 /// bound paths of its Unix sockets (from /proc/net/unix).
@@ -70,18 +68,9 @@ fn configured_root_dir_is_shared_by_the_stack_and_goto() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let log = Arc::new(Mutex::new(String::new()));
-    let l = log.clone();
-    let stdout = child.stdout.take().unwrap();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-            let mut g = l.lock().unwrap();
-            g.push_str(&line);
-            g.push('\n');
-        }
-    });
+    let log = Collected::start(&mut child);
     wait_for(60.0, "the launcher to start the processes", || {
-        log.lock().unwrap().contains("processes (pid)")
+        log.so_far().contains("processes (pid)")
     });
     let meta = std::fs::metadata(&root).expect("root_dir created");
     assert!(meta.is_dir());
@@ -181,7 +170,7 @@ fn configured_root_dir_is_shared_by_the_stack_and_goto() {
     assert!(
         o.status.success(),
         "{}\n{}",
-        log.lock().unwrap(),
+        log.all(30.0),
         String::from_utf8_lossy(&o.stderr)
     );
     for p in processes_json(&out) {

@@ -146,3 +146,55 @@ pub fn wait_for(timeout_s: f64, what: &str, mut cond: impl FnMut() -> bool) {
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
 }
+
+/// A child's piped stdout, read on a thread as it comes. Read the whole of
+/// it with [`Collected::all`] after the child exited: the thread may not
+/// have read the last lines yet when `try_wait` already says it exited (a
+/// CI rehearsal lost a flight's final report that way).
+pub struct Collected {
+    text: std::sync::Arc<std::sync::Mutex<String>>,
+    done: std::sync::mpsc::Receiver<()>,
+}
+
+impl Collected {
+    /// Start reading `child`'s stdout (spawned with `Stdio::piped()`).
+    pub fn start(child: &mut std::process::Child) -> Self {
+        use std::io::Read as _;
+        let mut out = child.stdout.take().expect("stdout piped");
+        let text = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+        let (tx, done) = std::sync::mpsc::channel();
+        let t = text.clone();
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 4096];
+            while let Ok(n) = out.read(&mut buf) {
+                if n == 0 {
+                    break;
+                }
+                t.lock()
+                    .unwrap()
+                    .push_str(&String::from_utf8_lossy(&buf[..n]));
+            }
+            let _ = tx.send(());
+        });
+        Self { text, done }
+    }
+
+    /// What has been read so far.
+    pub fn so_far(&self) -> String {
+        self.text.lock().unwrap().clone()
+    }
+
+    /// Everything, once the pipe is closed (the command and every process
+    /// that inherited its stdout have exited); fails after `timeout_s`.
+    pub fn all(&self, timeout_s: f64) -> String {
+        let end = self
+            .done
+            .recv_timeout(std::time::Duration::from_secs_f64(timeout_s));
+        let text = self.so_far();
+        assert!(
+            end.is_ok(),
+            "stdout still open {timeout_s} s later; so far:\n{text}"
+        );
+        text
+    }
+}

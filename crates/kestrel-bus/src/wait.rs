@@ -118,9 +118,10 @@ const SPINS_PER_SIGNAL_CHECK: u32 = 4096;
 /// spinner's own CPU (woken there while the other CPUs are busy): without a
 /// yield it runs only once the spin's budget ends, so the sample lands late
 /// by about that budget. Measured on the 2-vCPU VM (`kestrel bench --wait
-/// sleep_spin --rt off`, 6 s runs, alternating): sensor→motor p90 410–545 µs
-/// without yields, 50–70 µs yielding every iteration. A yield with nothing
-/// else runnable returns at once (one system call, ≈ 1 µs here).
+/// sleep_spin --rt off`, 6 s runs, 4 each, alternating): sensor→motor p90
+/// 293–580 µs without yields, 33–55 µs with them; p99 605–713 → 99–197 µs.
+/// A yield with nothing else runnable returns at once (one system call,
+/// ≈ 1.1 µs here).
 pub const SPIN_YIELD_EVERY_NS: u64 = 5_000;
 
 /// Spin-loop bookkeeping: iterations since the last termination check and
@@ -157,6 +158,7 @@ impl Spin {
         true
     }
 }
+
 /// Event mode: the kernel block ends this long before the deadline, ns, and
 /// the rest is spent spinning on the queues. Covers the default 50 µs timer
 /// slack of `ppoll` plus the wake-up latency (measured: 80 µs still overshot
