@@ -188,15 +188,6 @@ pub const FLIGHT_LOG_FILE: &str = "flight.mcap";
 /// Nice value of the flight-log writer thread (the lowest CPU priority).
 pub const WRITER_NICE: i32 = 19;
 
-/// Give the calling thread nice value `nice` (Linux threads are tasks, so
-/// this changes the calling thread only). Best effort: returns whether the
-/// OS accepted it.
-pub fn set_thread_nice(nice: i32) -> bool {
-    // SAFETY: setpriority with PRIO_PROCESS and who = 0 changes the nice value
-    // of the calling thread only; no memory effects.
-    unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, nice) == 0 }
-}
-
 /// `CLOCK_MONOTONIC`, ns (the clock of the bus stamps in real-time mode).
 pub fn monotonic_ns() -> u64 {
     let mut ts = libc::timespec {
@@ -227,7 +218,7 @@ pub fn spawn_writer(
     health: DataHealth,
 ) -> std::thread::JoinHandle<Option<RecorderStats>> {
     std::thread::spawn(move || {
-        if !set_thread_nice(WRITER_NICE) {
+        if kestrel_rt::set_thread_nice(WRITER_NICE).is_err() {
             tracing::debug!("cannot lower the flight-log writer's priority");
         }
         let mut log = LogFile::new(w);

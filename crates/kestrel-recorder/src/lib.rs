@@ -48,8 +48,7 @@ mod writer;
 pub use error::RecorderError;
 pub use flight::{
     AppendFile, DataHealth, FLIGHT_LOG_FILE, Logged, RESERVE_BYTES, Reserve, WRITER_NICE,
-    WriteFailure, error_chain, free_bytes, monotonic_ns, set_thread_nice, spawn_writer,
-    write_atomic,
+    WriteFailure, error_chain, free_bytes, monotonic_ns, spawn_writer, write_atomic,
 };
 pub use proto::ProtoError;
 pub use reader::{

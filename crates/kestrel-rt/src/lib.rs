@@ -42,7 +42,9 @@ pub use process::{
     SIGINT, SIGKILL, SIGTERM, kill_process_group, process_alive, set_parent_death_signal,
     signal_process,
 };
-pub use settings::{RtOutcome, RtRefusal, RtReport, RtSettings, RtSettingsError, apply};
+pub use settings::{
+    RtOutcome, RtRefusal, RtReport, RtSettings, RtSettingsError, apply, set_thread_nice,
+};
 pub use signal::{
     FINAL_STATUS_RECORDED_SIGNAL, ReleaseFlag, SUPERVISOR_LOST_SIGNAL, ShutdownFlag,
     SupervisorWatch,

@@ -337,14 +337,9 @@ fn apply_nice(n: i32, rt_priority: Option<u8>) -> RtOutcome {
             "remove nice or rt_priority from the config",
         );
     }
-    // SAFETY: setpriority(PRIO_PROCESS, 0, n) changes the nice value of the
-    // calling thread only (on Linux a thread is a task and `who = 0` is the
-    // caller); it touches no memory of ours.
-    let rc = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, n) };
-    if rc == 0 {
+    let Err(err) = set_thread_nice(n) else {
         return RtOutcome::Applied;
-    }
-    let err = std::io::Error::last_os_error();
+    };
     let errno = err.raw_os_error();
     let fix = match errno {
         Some(libc::EACCES | libc::EPERM) => {
@@ -355,6 +350,23 @@ fn apply_nice(n: i32, rt_priority: Option<u8>) -> RtOutcome {
         _ => "remove nice from the config",
     };
     refused(errno, format!("nice {n} refused: {err}"), fix)
+}
+
+/// Give the calling thread nice value `nice` (Linux threads are tasks, so
+/// this changes the calling thread only; threads it starts later inherit it).
+///
+/// # Errors
+/// The OS's refusal (e.g. `EACCES` for a value below the current one without
+/// CAP_SYS_NICE or RLIMIT_NICE).
+pub fn set_thread_nice(nice: i32) -> std::io::Result<()> {
+    // SAFETY: setpriority(PRIO_PROCESS, 0, nice) changes the nice value of
+    // the calling thread only (on Linux a thread is a task and `who = 0` is
+    // the caller); it touches no memory of ours.
+    if unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, nice) } == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
 }
 
 fn apply_mlockall() -> RtOutcome {

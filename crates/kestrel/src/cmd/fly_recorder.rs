@@ -311,7 +311,7 @@ impl Recorder {
         // control): it is on the flight's critical path and keeps the
         // stack's priority there (lowered, other load on the machine would
         // hold the whole flight back).
-        if !lockstep && !kestrel_recorder::set_thread_nice(RECORDER_NICE) {
+        if !lockstep && kestrel_rt::set_thread_nice(RECORDER_NICE).is_err() {
             tracing::debug!("cannot lower the recorder thread's priority");
         }
         let bus = Bus::open(&crate::process::bus_options(cfg, opts.node))
