@@ -27,7 +27,7 @@
 //!                                                   "processes": [names], "logged": { topic: count },
 //!                                                   "loops": { "<process>": same keys as runs[].loops } } },
 //!   "timer": { "period_ns", "timer_slack_ns", "lateness": SUMMARY, "spin_margin_us",
-//!              "margin_rule" } | null,
+//!              "margin_rule", "lateness_rt": SUMMARY | null, "rt_detail": "..." | null } | null,
 //!   "ratios": { "<run key>.<name>": { "numerator", "denominator", "statistic": "p50",
 //!                                      "value": f64 | null } },
 //!   "goals": [ { "name", "description", "value": f64 | null, "target": f64,
@@ -40,6 +40,8 @@
 //! same-load baseline `sensor_to_motor_vs_loaded_iceoryx2_two_hop` and
 //! `sensor_to_motor_p99_vs_loaded_iceoryx2_two_hop_p99` (goals
 //! `<run>.sensor_to_motor_within_2x_loaded_raw`, `<run>.sensor_to_motor_p99_within_3x_loaded_raw`),
+//! `sensor_to_motor_p99_vs_timer_lateness_p99` (statistic `p99`: the run's tail over the
+//! machine's own timer lateness p99, SCHED_FIFO's for RT runs),
 //! `imu_to_attitude_vs_iceoryx2_one_hop` (Kestrel / raw), `uds_two_hop_vs_sensor_to_motor`,
 //! `udp_two_hop_vs_sensor_to_motor`, `uds_one_hop_vs_imu_to_attitude`,
 //! `udp_one_hop_vs_imu_to_attitude` (baseline / Kestrel). Goals (reported, not
@@ -310,6 +312,13 @@ impl BenchReport {
         self.compute();
     }
 
+    /// Set the timer measurement and recompute the ratios and goals (the
+    /// runs' tails are compared with the machine's own wake-up lateness).
+    pub fn set_timer(&mut self, timer: crate::timer::TimerReport) {
+        self.timer = Some(timer);
+        self.compute();
+    }
+
     fn compute(&mut self) {
         let mut ratios = BTreeMap::new();
         let mut goals = Vec::new();
@@ -396,6 +405,30 @@ impl BenchReport {
                     value: raw2_p99,
                 },
             );
+            // The machine's floor: the timer's own wake-up lateness p99 under
+            // the run's scheduling (SCHED_FIFO for RT runs, when measured).
+            let timer_p99 = self.timer.as_ref().map(|t| {
+                let rt = run.rt.requested && t.lateness_rt.is_some();
+                let l = t.lateness_rt.as_ref().filter(|_| rt).unwrap_or(&t.lateness);
+                let name = if rt {
+                    crate::timer::TIMER_LATENESS_RT_NAME
+                } else {
+                    crate::timer::TIMER_LATENESS_NAME
+                };
+                (name, l.p99_ns)
+            });
+            if let Some((name, p)) = timer_p99 {
+                ratios.insert(
+                    format!("{}.sensor_to_motor_p99_vs_timer_lateness_p99", run.key),
+                    Ratio {
+                        label: format!("sensor→motor p99 / the machine's {name} p99"),
+                        numerator: HopId::SensorToMotor.name().into(),
+                        denominator: name.into(),
+                        statistic: "p99".into(),
+                        value: ratio_of(p99(run.hop(HopId::SensorToMotor)), Some(p)),
+                    },
+                );
+            }
             let goal =
                 |name: String, description: String, value: Option<f64>, target: f64, cmp: &str| {
                     let met = value.map(|v| match cmp {
@@ -701,10 +734,14 @@ impl BenchReport {
                 t.period_ns / 1_000,
                 t.timer_slack_ns
             );
-            out.push_str(&format_table(&[(
-                crate::timer::TIMER_LATENESS_NAME,
-                &t.lateness,
-            )]));
+            let mut rows = vec![(crate::timer::TIMER_LATENESS_NAME, &t.lateness)];
+            if let Some(rt) = &t.lateness_rt {
+                rows.push((crate::timer::TIMER_LATENESS_RT_NAME, rt));
+            }
+            out.push_str(&format_table(&rows));
+            if let (Some(_), Some(d)) = (&t.lateness_rt, &t.rt_detail) {
+                let _ = writeln!(out, "  {}: {d}", crate::timer::TIMER_LATENESS_RT_NAME);
+            }
             let _ = writeln!(
                 out,
                 "  scheduled spin margin: {} µs ({})\n",

@@ -8,6 +8,8 @@ use crate::histogram::{HistogramError, LatencyHistogram, LatencySummary};
 
 /// Name of the lateness histogram.
 pub const TIMER_LATENESS_NAME: &str = "timer.lateness";
+/// Name of the lateness histogram measured under SCHED_FIFO (RT runs).
+pub const TIMER_LATENESS_RT_NAME: &str = "timer.lateness.rt";
 /// Timer slack of the measuring thread, ns (as the sleep-spin waiters set).
 pub const TIMER_SLACK_NS: u64 = 1;
 /// Margin bounds of [`margin_us`], µs.
@@ -16,7 +18,8 @@ pub const MARGIN_MIN_US: u32 = 50;
 pub const MARGIN_MAX_US: u32 = 200;
 
 /// The measurement in the report. JSON keys (stable): `period_ns`,
-/// `timer_slack_ns`, `lateness` (SUMMARY), `spin_margin_us`, `margin_rule`.
+/// `timer_slack_ns`, `lateness` (SUMMARY), `spin_margin_us`, `margin_rule`,
+/// `lateness_rt` (SUMMARY or `null`), `rt_detail` (`null` without RT runs).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TimerReport {
     /// Sleep period, ns.
@@ -29,6 +32,34 @@ pub struct TimerReport {
     pub spin_margin_us: u32,
     /// How the margin was chosen.
     pub margin_rule: String,
+    /// The same measurement on a SCHED_FIFO thread at the RT runs'
+    /// priority (`cyclictest -p`): the machine's own wake-up lateness for a
+    /// real-time thread, the floor under the RT runs' tails. `None` when
+    /// the bench has no RT run.
+    #[serde(default)]
+    pub lateness_rt: Option<LatencySummary>,
+    /// What the RT measurement's thread got: `"SCHED_FIFO <p>"`, or why
+    /// the OS refused (then `lateness_rt` is SCHED_OTHER's again).
+    #[serde(default)]
+    pub rt_detail: Option<String>,
+}
+
+/// The scheduling of a lateness measurement's thread.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TimerScheduling {
+    /// The default time-sharing scheduler (SCHED_OTHER), as the non-RT runs.
+    Other,
+    /// SCHED_FIFO at this priority (1..=99), as the RT runs.
+    Fifo(u8),
+}
+
+/// A lateness measurement and what its thread's scheduling became.
+#[derive(Debug)]
+pub struct TimerMeasurement {
+    /// Wake-up lateness per sleep, ns.
+    pub histogram: LatencyHistogram,
+    /// `"SCHED_OTHER"`, `"SCHED_FIFO <p>"`, or the OS's refusal.
+    pub detail: String,
 }
 
 /// Sleep `samples` times to absolute deadlines `period_ns` apart (on a
@@ -42,10 +73,45 @@ pub fn measure_timer_lateness(
     period_ns: u64,
     samples: u64,
 ) -> Result<LatencyHistogram, HistogramError> {
+    measure_timer_lateness_with(period_ns, samples, TimerScheduling::Other).map(|m| m.histogram)
+}
+
+/// [`measure_timer_lateness`] on a thread with `scheduling`; the
+/// histogram is [`TIMER_LATENESS_RT_NAME`] for [`TimerScheduling::Fifo`].
+/// A SCHED_FIFO the OS refuses is not an error: the measurement runs under
+/// SCHED_OTHER and `detail` says why.
+///
+/// # Errors
+/// The histogram cannot be created, or the thread failed.
+pub fn measure_timer_lateness_with(
+    period_ns: u64,
+    samples: u64,
+    scheduling: TimerScheduling,
+) -> Result<TimerMeasurement, HistogramError> {
     let period_ns = period_ns.max(1_000);
-    let mut h = LatencyHistogram::new(TIMER_LATENESS_NAME)?;
-    let h = std::thread::scope(|s| {
+    let name = match scheduling {
+        TimerScheduling::Other => TIMER_LATENESS_NAME,
+        TimerScheduling::Fifo(_) => TIMER_LATENESS_RT_NAME,
+    };
+    let mut h = LatencyHistogram::new(name)?;
+    let out = std::thread::scope(|s| {
         s.spawn(move || {
+            let detail = match scheduling {
+                TimerScheduling::Other => "SCHED_OTHER".to_string(),
+                TimerScheduling::Fifo(p) => {
+                    let report = kestrel_rt::apply(&kestrel_rt::RtSettings {
+                        rt_priority: Some(p),
+                        ..Default::default()
+                    });
+                    match report.refusals().next() {
+                        None => format!("SCHED_FIFO {p}"),
+                        Some((_, r)) => format!(
+                            "SCHED_FIFO {p} refused ({}), measured under SCHED_OTHER",
+                            r.reason
+                        ),
+                    }
+                }
+            };
             // SAFETY: PR_SET_TIMERSLACK only changes the calling thread's
             // timer slack; no memory is passed.
             let _ =
@@ -60,12 +126,15 @@ pub fn measure_timer_lateness(
                     deadline += (now - deadline) / period_ns * period_ns + period_ns;
                 }
             }
-            h
+            TimerMeasurement {
+                histogram: h,
+                detail,
+            }
         })
         .join()
     });
-    h.map_err(|_| HistogramError::Log {
-        what: TIMER_LATENESS_NAME.into(),
+    out.map_err(|_| HistogramError::Log {
+        what: name.into(),
         reason: "the measuring thread panicked".into(),
     })
 }
@@ -98,5 +167,24 @@ mod tests {
         assert_eq!(margin_us(&l), 100);
         l.p90_ns = 5_000_000;
         assert_eq!(margin_us(&l), MARGIN_MAX_US);
+    }
+
+    /// The SCHED_FIFO measurement is its own histogram and says what its
+    /// thread got: the priority, or the OS's refusal (then SCHED_OTHER).
+    #[test]
+    fn a_fifo_measurement_names_its_scheduling() {
+        let m = measure_timer_lateness_with(1_000_000, 20, TimerScheduling::Fifo(80)).unwrap();
+        assert_eq!(m.histogram.count(), 20);
+        assert_eq!(m.histogram.name(), TIMER_LATENESS_RT_NAME);
+        assert!(
+            m.detail == "SCHED_FIFO 80" || m.detail.starts_with("SCHED_FIFO 80 refused ("),
+            "{}",
+            m.detail
+        );
+        let m = measure_timer_lateness_with(1_000_000, 5, TimerScheduling::Other).unwrap();
+        assert_eq!(
+            (m.histogram.name(), m.detail.as_str()),
+            (TIMER_LATENESS_NAME, "SCHED_OTHER")
+        );
     }
 }

@@ -345,6 +345,77 @@ fn ratio_lines_name_the_whole_run_key_and_spin_runs_meet_blocking_uds() {
     }
 }
 
+/// Every run's tail is set against the machine's own timer lateness p99
+/// under the run's scheduling: SCHED_OTHER's for RT-off runs, SCHED_FIFO's
+/// for RT runs (when it was measured), and the JSON and the terminal show
+/// both measurements.
+#[test]
+fn run_tails_are_compared_with_the_timer_lateness_of_their_scheduling() {
+    let spin = WaitStrategy::SleepSpin { spin_us: 100 };
+    let mut rt_run = fake_run_as(spin, true);
+    rt_run.rt.requested = true;
+    let mut report = BenchReport::new(
+        BenchPlan::default(),
+        vec![fake_run_as(spin, false), rt_run],
+        &[],
+    );
+    let lateness = |name: &str, ns: u64| {
+        let mut h = LatencyHistogram::new(name).unwrap();
+        for _ in 0..100 {
+            h.record_interval(0, ns);
+        }
+        h.summary()
+    };
+    report.set_timer(kestrel_bench::timer::TimerReport {
+        period_ns: 2_000_000,
+        timer_slack_ns: 1,
+        lateness: lateness("timer.lateness", 100_000),
+        spin_margin_us: 100,
+        margin_rule: "test".into(),
+        lateness_rt: Some(lateness("timer.lateness.rt", 40_000)),
+        rt_detail: Some("SCHED_FIFO 80".into()),
+    });
+    let v: serde_json::Value = serde_json::from_str(&report.to_json().unwrap()).unwrap();
+    let timer = &v["timer"];
+    let other_p99 = timer["lateness"]["p99_ns"].as_f64().unwrap();
+    let rt_p99 = timer["lateness_rt"]["p99_ns"].as_f64().unwrap();
+    assert_eq!(timer["rt_detail"], "SCHED_FIFO 80");
+    for (i, (key, floor, name)) in [
+        ("sleep_spin", other_p99, "timer.lateness"),
+        ("sleep_spin.rt", rt_p99, "timer.lateness.rt"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let r = &report.ratios[&format!("{key}.sensor_to_motor_p99_vs_timer_lateness_p99")];
+        let s2m_p99 = v["runs"][i]["histograms"]["e2e.sensor_to_motor"]["p99_ns"]
+            .as_f64()
+            .unwrap();
+        assert_eq!(r.denominator, name);
+        assert_eq!(r.statistic, "p99");
+        assert_relative_eq!(r.value.unwrap(), s2m_p99 / floor, max_relative = 1e-12);
+    }
+    // 20 µs over 100 µs and over 40 µs.
+    assert_relative_eq!(
+        report.ratios["sleep_spin.rt.sensor_to_motor_p99_vs_timer_lateness_p99"]
+            .value
+            .unwrap(),
+        0.5,
+        max_relative = 3e-3
+    );
+    let text = report.to_terminal();
+    assert!(
+        text.contains("  timer.lateness.rt: SCHED_FIFO 80"),
+        "{text}"
+    );
+    assert!(
+        text.contains(
+            "[sleep_spin.rt] sensor→motor p99 / the machine's timer.lateness.rt p99 = 0.5x"
+        ),
+        "{text}"
+    );
+}
+
 #[test]
 fn missing_baselines_give_null_ratios() {
     let report = BenchReport::new(BenchPlan::default(), vec![fake_run()], &[]);

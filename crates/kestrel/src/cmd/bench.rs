@@ -510,6 +510,23 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         period_ns / 1_000
     );
     let lateness = kestrel_bench::timer::measure_timer_lateness(period_ns, samples)?;
+    // With RT runs, the same on a SCHED_FIFO thread at their priority: the
+    // machine's own wake-up lateness for a real-time thread, the floor under
+    // the RT runs' tails (on a VM: the hypervisor's).
+    let lateness_rt = if plan.runs().iter().any(|r| r.rt) {
+        eprintln!(
+            "kestrel bench: timer lateness under SCHED_FIFO {} ({samples} sleeps of {} µs)",
+            plan.priority,
+            period_ns / 1_000
+        );
+        Some(kestrel_bench::timer::measure_timer_lateness_with(
+            period_ns,
+            samples,
+            kestrel_bench::timer::TimerScheduling::Fifo(plan.priority),
+        )?)
+    } else {
+        None
+    };
     let (margin, rule) = match args.spin_margin_us {
         Some(m) => (m, "--spin-margin-us".to_string()),
         None => (
@@ -532,6 +549,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         lateness: lateness.summary(),
         spin_margin_us: margin,
         margin_rule: rule,
+        lateness_rt: lateness_rt.as_ref().map(|m| m.histogram.summary()),
+        rt_detail: lateness_rt.as_ref().map(|m| m.detail.clone()),
     };
     let text = std::fs::read_to_string(&args.config)
         .with_context(|| format!("cannot read {}", args.config.display()))?;
@@ -596,8 +615,11 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     for (key, l) in loaded {
         report.add_loaded_baseline(&key, l);
     }
-    report.timer = Some(timer);
+    report.set_timer(timer);
     lateness.write_log_file(&out)?;
+    if let Some(m) = &lateness_rt {
+        m.histogram.write_log_file(&out)?;
+    }
     print!("{}", report.to_terminal());
     let json = out.join("bench.json");
     report
