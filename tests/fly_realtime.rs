@@ -378,3 +378,67 @@ fn configured_nice_values_are_applied_to_the_flying_processes() {
     }
     assert_nothing_left(&out, &inst);
 }
+
+#[test]
+fn prerequisite_cpu_dma_latency() {
+    kestrel_system_tests::prereq::CPU_DMA_LATENCY.assert_present();
+}
+
+/// The kernel's effective CPU latency constraint, µs: `/dev/cpu_dma_latency`
+/// read back in the kernel's own format (a native-endian s32).
+fn kernel_cpu_latency_us() -> i32 {
+    let mut b = [0u8; 4];
+    std::io::Read::read_exact(
+        &mut std::fs::File::open("/dev/cpu_dma_latency").unwrap(),
+        &mut b,
+    )
+    .unwrap();
+    i32::from_ne_bytes(b)
+}
+
+/// `[stack] cpu_dma_latency_us = 0`: while the stack flies the kernel's own
+/// device reads 0 (the request is held), stack.log says so, and once the
+/// launcher has exited the request is gone.
+#[test]
+fn the_cpu_latency_request_is_held_for_the_flight_and_released_after() {
+    if !kestrel_system_tests::prereq::CPU_DMA_LATENCY.available() {
+        return;
+    }
+    let _g = serial();
+    let before = kernel_cpu_latency_us();
+    let tmp = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(repo().join("config/sitl.toml"))
+        .unwrap()
+        .replacen("[stack]\n", "[stack]\ncpu_dma_latency_us = 0\n", 1);
+    assert!(text.contains("cpu_dma_latency_us = 0"), "sitl.toml changed");
+    let cfg = tmp.path().join("latency.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let out = tmp.path().join("latency");
+    let inst = instance("pmqos");
+    let (mut child, _shared) = spawn_fly_with(
+        &cfg,
+        &["--timing", "realtime", "--duration-s", "120"],
+        &out,
+        &inst,
+    );
+    let log = wait_released(&out);
+    let during = kernel_cpu_latency_us();
+    // SAFETY: plain kill(2) on our own child.
+    assert_eq!(unsafe { libc_kill(child.id() as i32, 2) }, 0);
+    let status = wait_exit(&mut child, 60);
+    assert_eq!(status.code(), Some(130), "{status}");
+    assert_eq!(during, 0, "the kernel's constraint while the stack flies");
+    if before != 0 {
+        assert_ne!(
+            kernel_cpu_latency_us(),
+            0,
+            "released once the launcher exited (before the flight: {before} µs)"
+        );
+    }
+    let l = std::fs::read_to_string(&log).unwrap();
+    assert!(
+        l.contains("cpu latency request: 0 µs held on /dev/cpu_dma_latency"),
+        "{l}"
+    );
+    assert_nothing_left(&out, &inst);
+}

@@ -219,3 +219,19 @@ fn check_jmavsim() -> Result<(), String> {
     }
     Ok(())
 }
+
+/// `/dev/cpu_dma_latency` (the kernel's CPU latency request) exists and opens
+/// for writing (root).
+pub const CPU_DMA_LATENCY: Prerequisite = Prerequisite {
+    name: "cpu_dma_latency",
+    fix: "run the tests as root on a Linux kernel with PM QoS (/dev/cpu_dma_latency; every distribution kernel has it)",
+    check: check_cpu_dma_latency,
+};
+
+fn check_cpu_dma_latency() -> Result<(), String> {
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")
+        .map(drop)
+        .map_err(|e| format!("cannot open /dev/cpu_dma_latency for writing ({e})"))
+}

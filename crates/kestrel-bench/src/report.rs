@@ -27,7 +27,8 @@
 //!                                                   "processes": [names], "logged": { topic: count },
 //!                                                   "loops": { "<process>": same keys as runs[].loops } } },
 //!   "timer": { "period_ns", "timer_slack_ns", "lateness": SUMMARY, "spin_margin_us",
-//!              "margin_rule", "lateness_rt": SUMMARY | null, "rt_detail": "..." | null } | null,
+//!              "margin_rule", "lateness_rt": SUMMARY | null, "rt_detail": "..." | null,
+//!              "cpu_dma_latency": "..." | null } | null,
 //!   "ratios": { "<run key>.<name>": { "numerator", "denominator", "statistic": "p50",
 //!                                      "value": f64 | null } },
 //!   "goals": [ { "name", "description", "value": f64 | null, "target": f64,
@@ -742,6 +743,11 @@ impl BenchReport {
             if let (Some(_), Some(d)) = (&t.lateness_rt, &t.rt_detail) {
                 let _ = writeln!(out, "  {}: {d}", crate::timer::TIMER_LATENESS_RT_NAME);
             }
+            let _ = writeln!(
+                out,
+                "  cpu latency request (/dev/cpu_dma_latency): {}",
+                t.cpu_dma_latency.as_deref().unwrap_or("none")
+            );
             let _ = writeln!(
                 out,
                 "  scheduled spin margin: {} µs ({})\n",

@@ -42,6 +42,12 @@ pub struct TimerReport {
     /// the OS refused (then `lateness_rt` is SCHED_OTHER's again).
     #[serde(default)]
     pub rt_detail: Option<String>,
+    /// The kernel's CPU latency request held during the bench
+    /// (`--cpu-dma-latency-us` / `stack.cpu_dma_latency_us`): `"<us> µs held
+    /// on /dev/cpu_dma_latency"` or `"<us> µs refused (<why>)"`; `None`
+    /// when none was asked for.
+    #[serde(default)]
+    pub cpu_dma_latency: Option<String>,
 }
 
 /// The scheduling of a lateness measurement's thread.

@@ -374,12 +374,17 @@ fn run_tails_are_compared_with_the_timer_lateness_of_their_scheduling() {
         margin_rule: "test".into(),
         lateness_rt: Some(lateness("timer.lateness.rt", 40_000)),
         rt_detail: Some("SCHED_FIFO 80".into()),
+        cpu_dma_latency: Some("0 µs held on /dev/cpu_dma_latency".into()),
     });
     let v: serde_json::Value = serde_json::from_str(&report.to_json().unwrap()).unwrap();
     let timer = &v["timer"];
     let other_p99 = timer["lateness"]["p99_ns"].as_f64().unwrap();
     let rt_p99 = timer["lateness_rt"]["p99_ns"].as_f64().unwrap();
     assert_eq!(timer["rt_detail"], "SCHED_FIFO 80");
+    assert_eq!(
+        timer["cpu_dma_latency"],
+        "0 µs held on /dev/cpu_dma_latency"
+    );
     for (i, (key, floor, name)) in [
         ("sleep_spin", other_p99, "timer.lateness"),
         ("sleep_spin.rt", rt_p99, "timer.lateness.rt"),
@@ -406,6 +411,12 @@ fn run_tails_are_compared_with_the_timer_lateness_of_their_scheduling() {
     let text = report.to_terminal();
     assert!(
         text.contains("  timer.lateness.rt: SCHED_FIFO 80"),
+        "{text}"
+    );
+    assert!(
+        text.contains(
+            "  cpu latency request (/dev/cpu_dma_latency): 0 µs held on /dev/cpu_dma_latency"
+        ),
         "{text}"
     );
     assert!(

@@ -510,6 +510,15 @@ pub struct StackSection {
     /// Default: `kestrel_bus::default_root_dir(instance)`.
     #[serde(default)]
     pub root_dir: Option<std::path::PathBuf>,
+    /// CPU latency request held by `kestrel fly` for the whole flight, µs
+    /// (0..=1 000 000; 0 = CPUs never enter an idle state beyond polling):
+    /// written to `/dev/cpu_dma_latency` (the kernel's PM QoS request) and
+    /// kept open until the flight ends, as `cyclictest` does. Shortens every
+    /// wake-up (timer, event) by the idle-exit latency; costs power. Needs
+    /// root (or write access to the device); a refusal is warned about and
+    /// the flight goes on. Default: no request.
+    #[serde(default)]
+    pub cpu_dma_latency_us: Option<u32>,
 }
 
 fn default_arm_timeout_s() -> f64 {
@@ -533,6 +542,7 @@ impl Default for StackSection {
             spin_us: default_spin_us(),
             arm_timeout_s: default_arm_timeout_s(),
             root_dir: None,
+            cpu_dma_latency_us: None,
         }
     }
 }

@@ -348,6 +348,13 @@ fn stack_and_process_sections() {
         "processes.io.rt_priority",
     );
     assert_field(plus("[stack]\ninstance = \"a b\"\n"), "stack.instance");
+    assert_eq!(ok.stack.cpu_dma_latency_us, None, "no request by default");
+    let held = plus("[stack]\ncpu_dma_latency_us = 0\n").unwrap();
+    assert_eq!(held.stack.cpu_dma_latency_us, Some(0));
+    assert_field(
+        plus("[stack]\ncpu_dma_latency_us = 2000000\n"),
+        "stack.cpu_dma_latency_us",
+    );
     let e = plus("[stack]\nwait_strategy = \"busy\"\n").unwrap_err();
     assert_eq!(e.field(), Some("stack.wait_strategy"), "{e}");
     assert!(e.to_string().contains("event"), "{e}");

@@ -514,6 +514,16 @@ impl StackConfig {
                 "must be <= 1000000 (1 s)",
             ));
         }
+        if let Some(us) = self.stack.cpu_dma_latency_us
+            && us > 1_000_000
+        // kestrel_rt::CPU_LATENCY_MAX_US
+        {
+            return Err(FieldError::text(
+                "stack.cpu_dma_latency_us",
+                us,
+                "must be <= 1000000 µs (0 = no idle states beyond polling), or left out for no request",
+            ));
+        }
         in_closed(
             "stack.arm_timeout_s",
             self.stack.arm_timeout_s,

@@ -17,6 +17,9 @@
 //! - [`process_alive`], [`signal_process`], [`kill_process_group`],
 //!   [`set_parent_death_signal`]: what a supervisor (the launcher) needs.
 //!
+//! - [`CpuLatencyRequest`]: hold the kernel's CPU latency request
+//!   (`/dev/cpu_dma_latency`) so CPUs stay out of deep idle states.
+//!
 //! - [`watchdog::Notifier`]: systemd `READY=1` / rate-limited `WATCHDOG=1`
 //!   (`sd_notify`), allocation-free per call.
 //!
@@ -27,6 +30,7 @@
 
 mod clock;
 mod pacer;
+mod pm_qos;
 mod process;
 mod settings;
 mod signal;
@@ -38,6 +42,10 @@ pub use clock::{
     sleep_until_ns_or_signal,
 };
 pub use pacer::{Pacer, PacerError, Tick};
+pub use pm_qos::{
+    CPU_DMA_LATENCY_PATH, CPU_LATENCY_MAX_US, CpuLatencyError, CpuLatencyRequest,
+    effective_cpu_latency_us, effective_cpu_latency_us_at,
+};
 pub use process::{
     SIGINT, SIGKILL, SIGTERM, kill_process_group, process_alive, set_parent_death_signal,
     signal_process,

@@ -100,6 +100,12 @@ pub struct BenchArgs {
     /// default: from the timer lateness measured first (2 × p90 + 50 µs, 50..=200).
     #[arg(long, value_name = "US")]
     pub spin_margin_us: Option<u32>,
+    /// Hold the kernel's CPU latency request at US µs (`stack.cpu_dma_latency_us`;
+    /// 0 = no CPU idle states beyond polling) for the whole bench: the timer
+    /// measurement, every run and every baseline. Needs root. Default: the
+    /// configuration's `stack.cpu_dma_latency_us` (none).
+    #[arg(long, value_name = "US")]
+    pub cpu_dma_latency_us: Option<u32>,
     /// Skip the raw-iceoryx2 / UDS / UDP baselines.
     #[arg(long)]
     pub no_baselines: bool,
@@ -500,6 +506,34 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         ))
         .into());
     }
+    if let Some(us) = args.cpu_dma_latency_us
+        && us > kestrel_rt::CPU_LATENCY_MAX_US
+    {
+        return Err(UsageError(format!(
+            "--cpu-dma-latency-us = {us}: must be 0..={} µs (0 = no idle states beyond polling)",
+            kestrel_rt::CPU_LATENCY_MAX_US
+        ))
+        .into());
+    }
+    // The CPU latency request, held for everything measured below (the
+    // flights hold their own copy from their configuration too).
+    let latency_us = args.cpu_dma_latency_us.or(cfg.stack.cpu_dma_latency_us);
+    let (_cpu_latency, cpu_latency_detail) = match latency_us {
+        None => (None, None),
+        Some(us) => match kestrel_rt::CpuLatencyRequest::hold(us) {
+            Ok(r) => (
+                Some(r),
+                Some(format!(
+                    "{us} µs held on {}",
+                    kestrel_rt::CPU_DMA_LATENCY_PATH
+                )),
+            ),
+            Err(e) => {
+                eprintln!("kestrel bench: warning: cpu latency request of {us} µs not held: {e}");
+                (None, Some(format!("{us} µs refused ({e})")))
+            }
+        },
+    };
     // Timer lateness first (nothing of the bench runs yet), at the IMU period.
     let period_ns = (1e9 / plan.imu_rate_hz).round() as u64;
     let samples = ((plan.duration_s.min(3.0)) * plan.imu_rate_hz)
@@ -551,11 +585,15 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         margin_rule: rule,
         lateness_rt: lateness_rt.as_ref().map(|m| m.histogram.summary()),
         rt_detail: lateness_rt.as_ref().map(|m| m.detail.clone()),
+        cpu_dma_latency: cpu_latency_detail,
     };
     let text = std::fs::read_to_string(&args.config)
         .with_context(|| format!("cannot read {}", args.config.display()))?;
-    let base: toml::Table =
+    let mut base: toml::Table =
         toml::from_str(&text).with_context(|| format!("cannot parse {}", args.config.display()))?;
+    if let Some(us) = args.cpu_dma_latency_us {
+        table(&mut base, "stack").insert("cpu_dma_latency_us".into(), i64::from(us).into());
+    }
     let out = match &args.out {
         Some(d) => d.clone(),
         None => {

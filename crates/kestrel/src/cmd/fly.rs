@@ -257,6 +257,32 @@ struct Flight {
     without_io_attitude: bool,
     /// [`FlyArgs::bench_stop`].
     bench_stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+    /// `[stack] cpu_dma_latency_us`: the kernel's CPU latency request, held
+    /// from before the processes start until the launcher is done.
+    _cpu_latency: Option<kestrel_rt::CpuLatencyRequest>,
+}
+
+/// Hold `[stack] cpu_dma_latency_us` if set; a refusal is logged and printed
+/// (with the fix) and the flight goes on without it, like a refused
+/// `rt_priority`.
+fn hold_cpu_latency(cfg: &StackConfig, log: &SharedLog) -> Option<kestrel_rt::CpuLatencyRequest> {
+    let us = cfg.stack.cpu_dma_latency_us?;
+    let (held, line) = match kestrel_rt::CpuLatencyRequest::hold(us) {
+        Ok(r) => (
+            Some(r),
+            format!(
+                "cpu latency request: {us} µs held on {} for the flight (stack.cpu_dma_latency_us)",
+                kestrel_rt::CPU_DMA_LATENCY_PATH
+            ),
+        ),
+        Err(e) => (
+            None,
+            format!("warning: stack.cpu_dma_latency_us = {us} not applied: {e}"),
+        ),
+    };
+    log_line(log, "launcher", &line);
+    crate::print_line(&format!("  {line}"));
+    held
 }
 
 impl Flight {
@@ -315,6 +341,7 @@ impl Flight {
             }
             None => None,
         };
+        let cpu_latency = hold_cpu_latency(&cfg, &log);
         let spawner = Spawner::new(exe, config_path, &cfg, bench_args(args), log.clone());
         let mut me = Self {
             lockstep,
@@ -341,6 +368,7 @@ impl Flight {
             sim,
             without_io_attitude: args.bench_without_io_attitude,
             bench_stop: args.bench_stop.clone(),
+            _cpu_latency: cpu_latency,
             cfg,
         };
         match gate {
