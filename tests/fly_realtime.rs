@@ -397,8 +397,8 @@ fn kernel_cpu_latency_us() -> i32 {
 }
 
 /// `[stack] cpu_dma_latency_us = 0`: while the stack flies the kernel's own
-/// device reads 0 (the request is held), stack.log says so, and once the
-/// launcher has exited the request is gone.
+/// device reads 0 (the request is held), stack.log says so for the launcher,
+/// io and attitude, and once the stack has exited the request is gone.
 #[test]
 fn the_cpu_latency_request_is_held_for_the_flight_and_released_after() {
     if !kestrel_system_tests::prereq::CPU_DMA_LATENCY.available() {
@@ -440,5 +440,13 @@ fn the_cpu_latency_request_is_held_for_the_flight_and_released_after() {
         l.contains("cpu latency request: 0 µs held on /dev/cpu_dma_latency"),
         "{l}"
     );
+    // io and attitude hold it too (their own request, for systemd units).
+    for name in ["io", "attitude"] {
+        assert!(
+            l.lines().any(|x| x.contains("cpu latency request held")
+                && x.contains(&format!("process=\"{name}\""))),
+            "no request of {name} in\n{l}"
+        );
+    }
     assert_nothing_left(&out, &inst);
 }

@@ -190,6 +190,16 @@ fn every_line_matches_this_machine() {
         status(&v, "cpu_governor"),
         go_if(gov.as_deref() == Some("performance"), false)
     );
+    // CPU latency request (sitl.toml has none): a warning with the fix; the
+    // effective constraint is the kernel's own (a native s32 in the device).
+    let it = item(&v, "cpu_latency");
+    assert_eq!(status(&v, "cpu_latency"), "warn", "{it}");
+    assert_eq!(it["values"]["requested_us"], serde_json::Value::Null);
+    let dev = std::fs::read("/dev/cpu_dma_latency").ok().and_then(|b| {
+        b.get(..4)
+            .map(|b| i32::from_ne_bytes([b[0], b[1], b[2], b[3]]))
+    });
+    assert_eq!(it["values"]["effective_us"], serde_json::json!(dev), "{it}");
     // Clock source.
     let cs = read("/sys/devices/system/clocksource/clocksource0/current_clocksource").unwrap();
     assert_eq!(item(&v, "clocksource")["values"]["current"], cs.as_str());
@@ -301,4 +311,25 @@ fn no_go_items_fail_the_exit_code_and_say_the_fix() {
             .contains("dev/iio:device0")
     );
     drop(held);
+}
+
+/// `[stack] cpu_dma_latency_us = 0`: the item is a go exactly when this
+/// process can open the kernel's device for writing (what kestrel fly will
+/// do), and says the requested value.
+#[test]
+fn a_requested_cpu_latency_is_go_when_the_device_is_writable() {
+    let d = tempfile::tempdir().unwrap();
+    let text = sitl_with("").replacen("[stack]\n", "[stack]\ncpu_dma_latency_us = 0\n", 1);
+    assert!(text.contains("cpu_dma_latency_us = 0"), "sitl.toml changed");
+    let cfgp = d.path().join("f.toml");
+    std::fs::write(&cfgp, &text).unwrap();
+    let (_, _, v) = run(&cfgp, None, &d.path().join("p.json"));
+    let writable = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")
+        .is_ok();
+    let it = item(&v, "cpu_latency");
+    assert_eq!(it["values"]["requested_us"], 0, "{it}");
+    assert_eq!(it["values"]["writable"], writable, "{it}");
+    assert_eq!(status(&v, "cpu_latency"), go_if(writable, false), "{it}");
 }

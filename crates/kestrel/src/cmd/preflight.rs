@@ -452,6 +452,40 @@ fn check_governor(cfg: &StackConfig) -> Item {
     )
 }
 
+/// `[stack] cpu_dma_latency_us`: can `kestrel fly` hold the kernel's CPU
+/// latency request, and what is the effective constraint now.
+fn check_cpu_latency(cfg: &StackConfig) -> Item {
+    let path = kestrel_rt::CPU_DMA_LATENCY_PATH;
+    let effective = kestrel_rt::effective_cpu_latency_us().ok();
+    let fix_unset = "set [stack] cpu_dma_latency_us = 0 (kestrel fly holds /dev/cpu_dma_latency for the flight; needs root or write access to the device): every wake-up otherwise pays the CPU's idle-exit latency";
+    let Some(us) = cfg.stack.cpu_dma_latency_us else {
+        return Item::new(
+            "cpu_latency",
+            false,
+            false,
+            format!(
+                "no [stack] cpu_dma_latency_us (effective constraint now: {})",
+                effective.map_or("unreadable".into(), |e| format!("{e} µs"))
+            ),
+            fix_unset,
+            json!({"requested_us": null, "writable": null, "effective_us": effective}),
+        );
+    };
+    let attempt = std::fs::OpenOptions::new().write(true).open(path);
+    let writable = attempt.is_ok();
+    Item::new(
+        "cpu_latency",
+        false,
+        writable,
+        format!(
+            "cpu_dma_latency_us = {us}; {path}: {}",
+            attempt.map_or_else(|e| format!("not writable ({e})"), |_| "writable".into())
+        ),
+        "run kestrel fly as root, or give its user write access to /dev/cpu_dma_latency (udev rule: KERNEL==\"cpu_dma_latency\", GROUP=\"kestrel\", MODE=\"0660\"); without it the flight goes on without the request",
+        json!({"requested_us": us, "writable": writable, "effective_us": effective}),
+    )
+}
+
 fn check_clocksource() -> Item {
     let cs = read_trim("/sys/devices/system/clocksource/clocksource0/current_clocksource");
     let avail = read_trim("/sys/devices/system/clocksource/clocksource0/available_clocksource");
@@ -739,6 +773,7 @@ pub fn check_all(cfg: &StackConfig, hw: Option<&kestrel_hw::LinuxIoConfig>) -> V
         pins,
         iso,
         check_governor(cfg),
+        check_cpu_latency(cfg),
         check_clocksource(),
         check_ipc_root(cfg),
         check_certify(cfg),

@@ -86,6 +86,10 @@ pub struct Ctx {
     pub status: StatusReporter,
     /// `kestrel bench` recorder (`--bench-dir`, realtime only), else `None`.
     pub bench: Option<bench_hooks::BenchHooks>,
+    /// `[stack] cpu_dma_latency_us`, held by io and attitude in real time for
+    /// as long as the process lives (under systemd no launcher holds it; under
+    /// `kestrel fly` the launcher holds it too, and the kernel takes the minimum).
+    pub cpu_latency: Option<kestrel_rt::CpuLatencyRequest>,
 }
 
 impl Ctx {
@@ -146,6 +150,21 @@ pub fn open(role: Role, args: &ProcessArgs) -> anyhow::Result<Ctx> {
     tracing::info!(process = role.name(), rt = %report, "RT settings");
     let status = StatusReporter::new(&bus, role.id(), role.configured_rate_hz(&cfg))?;
     let lockstep = cfg.stack.timing == Timing::Lockstep;
+    let cpu_latency = match cfg.stack.cpu_dma_latency_us {
+        Some(us) if !lockstep && matches!(role, Role::Io | Role::Attitude) => {
+            match kestrel_rt::CpuLatencyRequest::hold(us) {
+                Ok(r) => {
+                    tracing::info!(process = role.name(), us, "cpu latency request held");
+                    Some(r)
+                }
+                Err(e) => {
+                    tracing::warn!(process = role.name(), error = %e, "stack.cpu_dma_latency_us not applied");
+                    None
+                }
+            }
+        }
+        _ => None,
+    };
     let bench = match &args.bench_dir {
         Some(dir) if !lockstep => Some(bench_hooks::BenchHooks::new(
             role,
@@ -179,6 +198,7 @@ pub fn open(role: Role, args: &ProcessArgs) -> anyhow::Result<Ctx> {
         lockstep,
         status,
         bench,
+        cpu_latency,
     })
 }
 
