@@ -302,6 +302,45 @@ fn a_pause_of_the_whole_stack_trips_no_failsafe_and_the_flight_converges() {
     assert_nothing_left(&out, &inst);
 }
 
+/// A flight of `text` (a variant of sitl.toml) in real time for up to 120 s,
+/// written to and flown in `dir`, once the stack released the vehicle.
+struct Released {
+    child: std::process::Child,
+    shared: Collected,
+    out: std::path::PathBuf,
+    inst: String,
+    log: std::path::PathBuf,
+}
+
+fn fly_released(dir: &std::path::Path, name: &str, text: &str) -> Released {
+    let cfg = dir.join(format!("{name}.toml"));
+    std::fs::write(&cfg, text).unwrap();
+    let out = dir.join(name);
+    let inst = instance(name);
+    let (child, shared) = spawn_fly_with(
+        &cfg,
+        &["--timing", "realtime", "--duration-s", "120"],
+        &out,
+        &inst,
+    );
+    let log = wait_released(&out);
+    Released {
+        child,
+        shared,
+        out,
+        inst,
+        log,
+    }
+}
+
+/// Ctrl-C to the launcher; it must exit 130 within 60 s.
+fn interrupt(child: &mut std::process::Child) {
+    // SAFETY: plain kill(2) on our own child.
+    assert_eq!(unsafe { libc_kill(child.id() as i32, 2) }, 0);
+    let status = wait_exit(child, 60);
+    assert_eq!(status.code(), Some(130), "{status}");
+}
+
 /// Field 19 (nice) of `/proc/<pid>/stat` (the kernel's own format; the
 /// command name in parentheses may hold spaces): the main thread, which
 /// runs each process's loop.
@@ -330,17 +369,13 @@ fn configured_nice_values_are_applied_to_the_flying_processes() {
             "[processes.vision]\nmlockall = false\nnice = 9\n",
         );
     assert_eq!(text.matches("\nnice = ").count(), 2, "sitl.toml changed");
-    let cfg = tmp.path().join("nice.toml");
-    std::fs::write(&cfg, text).unwrap();
-    let out = tmp.path().join("nice");
-    let inst = instance("nice");
-    let (mut child, shared) = spawn_fly_with(
-        &cfg,
-        &["--timing", "realtime", "--duration-s", "120"],
-        &out,
-        &inst,
-    );
-    let log = wait_released(&out);
+    let Released {
+        mut child,
+        shared,
+        out,
+        inst,
+        log,
+    } = fly_released(tmp.path(), "nice", &text);
     let launcher = kernel_nice(child.id() as i32);
     let line = shared.so_far();
     let pids = process_pids(&line);
@@ -354,10 +389,7 @@ fn configured_nice_values_are_applied_to_the_flying_processes() {
         assert!(line.contains(&format!("{name} {pid}")), "{line}");
         seen.push((*name, kernel_nice(*pid) - launcher));
     }
-    // SAFETY: plain kill(2) on our own child.
-    assert_eq!(unsafe { libc_kill(child.id() as i32, 2) }, 0);
-    let status = wait_exit(&mut child, 60);
-    assert_eq!(status.code(), Some(130), "{status}");
+    interrupt(&mut child);
     assert_eq!(
         seen,
         [("vision", 9), ("guidance", 4), ("attitude", 0), ("io", 0)],
@@ -411,22 +443,15 @@ fn the_cpu_latency_request_is_held_for_the_flight_and_released_after() {
         .unwrap()
         .replacen("[stack]\n", "[stack]\ncpu_dma_latency_us = 0\n", 1);
     assert!(text.contains("cpu_dma_latency_us = 0"), "sitl.toml changed");
-    let cfg = tmp.path().join("latency.toml");
-    std::fs::write(&cfg, text).unwrap();
-    let out = tmp.path().join("latency");
-    let inst = instance("pmqos");
-    let (mut child, _shared) = spawn_fly_with(
-        &cfg,
-        &["--timing", "realtime", "--duration-s", "120"],
-        &out,
-        &inst,
-    );
-    let log = wait_released(&out);
+    let Released {
+        mut child,
+        out,
+        inst,
+        log,
+        ..
+    } = fly_released(tmp.path(), "pmqos", &text);
     let during = kernel_cpu_latency_us();
-    // SAFETY: plain kill(2) on our own child.
-    assert_eq!(unsafe { libc_kill(child.id() as i32, 2) }, 0);
-    let status = wait_exit(&mut child, 60);
-    assert_eq!(status.code(), Some(130), "{status}");
+    interrupt(&mut child);
     assert_eq!(during, 0, "the kernel's constraint while the stack flies");
     if before != 0 {
         assert_ne!(
