@@ -96,6 +96,17 @@ impl CpuLatencyRequest {
     pub fn us(&self) -> u32 {
         self.us
     }
+
+    /// [`Self::hold`] for callers that carry on without it (the launcher,
+    /// io, attitude, the bench): the request if held, and one line that says
+    /// what happened — `"<us> µs held on /dev/cpu_dma_latency"` or `"<us> µs
+    /// refused (<why and the fix>)"`.
+    pub fn try_hold(us: u32) -> (Option<Self>, String) {
+        match Self::hold(us) {
+            Ok(r) => (Some(r), format!("{us} µs held on {CPU_DMA_LATENCY_PATH}")),
+            Err(e) => (None, format!("{us} µs refused ({e})")),
+        }
+    }
 }
 
 /// The effective system-wide CPU latency constraint, µs (the minimum of all

@@ -520,19 +520,13 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     let latency_us = args.cpu_dma_latency_us.or(cfg.stack.cpu_dma_latency_us);
     let (_cpu_latency, cpu_latency_detail) = match latency_us {
         None => (None, None),
-        Some(us) => match kestrel_rt::CpuLatencyRequest::hold(us) {
-            Ok(r) => (
-                Some(r),
-                Some(format!(
-                    "{us} µs held on {}",
-                    kestrel_rt::CPU_DMA_LATENCY_PATH
-                )),
-            ),
-            Err(e) => {
-                eprintln!("kestrel bench: warning: cpu latency request of {us} µs not held: {e}");
-                (None, Some(format!("{us} µs refused ({e})")))
+        Some(us) => {
+            let (held, detail) = kestrel_rt::CpuLatencyRequest::try_hold(us);
+            if held.is_none() {
+                eprintln!("kestrel bench: warning: cpu latency request {detail}");
             }
-        },
+            (held, Some(detail))
+        }
     };
     // Timer lateness first (nothing of the bench runs yet), at the IMU period.
     let period_ns = (1e9 / plan.imu_rate_hz).round() as u64;

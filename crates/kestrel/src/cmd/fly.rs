@@ -267,18 +267,11 @@ struct Flight {
 /// `rt_priority`.
 fn hold_cpu_latency(cfg: &StackConfig, log: &SharedLog) -> Option<kestrel_rt::CpuLatencyRequest> {
     let us = cfg.stack.cpu_dma_latency_us?;
-    let (held, line) = match kestrel_rt::CpuLatencyRequest::hold(us) {
-        Ok(r) => (
-            Some(r),
-            format!(
-                "cpu latency request: {us} µs held on {} for the flight (stack.cpu_dma_latency_us)",
-                kestrel_rt::CPU_DMA_LATENCY_PATH
-            ),
-        ),
-        Err(e) => (
-            None,
-            format!("warning: stack.cpu_dma_latency_us = {us} not applied: {e}"),
-        ),
+    let (held, detail) = kestrel_rt::CpuLatencyRequest::try_hold(us);
+    let line = if held.is_some() {
+        format!("cpu latency request: {detail} for the flight (stack.cpu_dma_latency_us)")
+    } else {
+        format!("warning: stack.cpu_dma_latency_us not applied: {detail}")
     };
     log_line(log, "launcher", &line);
     crate::print_line(&format!("  {line}"));

@@ -152,16 +152,13 @@ pub fn open(role: Role, args: &ProcessArgs) -> anyhow::Result<Ctx> {
     let lockstep = cfg.stack.timing == Timing::Lockstep;
     let cpu_latency = match cfg.stack.cpu_dma_latency_us {
         Some(us) if !lockstep && matches!(role, Role::Io | Role::Attitude) => {
-            match kestrel_rt::CpuLatencyRequest::hold(us) {
-                Ok(r) => {
-                    tracing::info!(process = role.name(), us, "cpu latency request held");
-                    Some(r)
-                }
-                Err(e) => {
-                    tracing::warn!(process = role.name(), error = %e, "stack.cpu_dma_latency_us not applied");
-                    None
-                }
+            let (held, detail) = kestrel_rt::CpuLatencyRequest::try_hold(us);
+            if held.is_some() {
+                tracing::info!(process = role.name(), us, "cpu latency request held");
+            } else {
+                tracing::warn!(process = role.name(), %detail, "stack.cpu_dma_latency_us not applied");
             }
+            held
         }
         _ => None,
     };
