@@ -103,11 +103,44 @@ fn wrap(a: f64) -> f64 {
     w
 }
 
-/// Wait (failure guard 60 s) until something listens on 127.0.0.1:`port`
-/// (the vision process: our own bind then fails with "address in use").
-fn wait_listening(port: u16) {
+/// A UDP socket is bound to `port`, read from the kernel's own tables
+/// (`/proc/net/udp`, `/proc/net/udp6`: "local_address" is `HEXIP:HEXPORT`).
+/// Reading them never holds the port: probing with our own bind did, and a
+/// CI run lost the race (the vision process's bind came while the probe held
+/// the port, so vision never listened).
+fn udp_port_bound(port: u16) -> bool {
+    ["/proc/net/udp", "/proc/net/udp6"].iter().any(|table| {
+        std::fs::read_to_string(table).is_ok_and(|text| {
+            text.lines().skip(1).any(|line| {
+                line.split_whitespace()
+                    .nth(1)
+                    .and_then(|local| local.rsplit(':').next())
+                    .and_then(|hex| u16::from_str_radix(hex, 16).ok())
+                    == Some(port)
+            })
+        })
+    })
+}
+
+/// Wait (failure guard 60 s) until the vision process of `fly` listens on
+/// 127.0.0.1:`port`; if `fly` exits first, fail at once with its output.
+fn wait_listening(port: u16, fly: &mut Child) {
     wait_for(60.0, "the vision process to listen", || {
-        UdpSocket::bind(("127.0.0.1", port)).is_err()
+        if let Ok(Some(status)) = fly.try_wait() {
+            let mut out = String::new();
+            let mut err = String::new();
+            use std::io::Read;
+            if let Some(s) = fly.stdout.as_mut() {
+                let _ = s.read_to_string(&mut out);
+            }
+            if let Some(s) = fly.stderr.as_mut() {
+                let _ = s.read_to_string(&mut err);
+            }
+            panic!(
+                "kestrel fly exited ({status}) before anything listened on port {port}\nstdout:\n{out}\nstderr:\n{err}"
+            );
+        }
+        udp_port_bound(port)
     });
 }
 
@@ -168,14 +201,14 @@ fn mocap_poses_arrive_converted_with_capture_times() {
     let cfg = config(tmp.path(), &mavlink_section(port, "enu"));
     let out = tmp.path().join("run");
     let inst = instance("mav_a");
-    let fly = fly_cmd(&cfg, &out, &inst, &["--duration-s", "6"])
+    let mut fly = fly_cmd(&cfg, &out, &inst, &["--duration-s", "6"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     // ENU start = Kestrel's initial position (4, −5, 2.5) in ENU: (−5, 4, −2.5).
     let count = 300;
-    wait_listening(port);
+    wait_listening(port, &mut fly);
     let o = Command::new("python3")
         .arg(repo().join("tests/mavlink/send_mocap.py"))
         .args(["--port", &port.to_string(), "--rate", "100"])
@@ -1005,7 +1038,7 @@ fn timesync_poses_carry_the_senders_capture_times_on_the_local_clock() {
     let cfg = config(tmp.path(), &section);
     let out = tmp.path().join("run");
     let inst = instance("mav_g");
-    let fly = fly_cmd(&cfg, &out, &inst, &["--duration-s", "6"])
+    let mut fly = fly_cmd(&cfg, &out, &inst, &["--duration-s", "6"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -1015,7 +1048,7 @@ fn timesync_poses_carry_the_senders_capture_times_on_the_local_clock() {
     let offset_ns: u64 = 7_777_777_777_000;
     let capture_latency_ns: u64 = 30_000_000;
     let count = 400;
-    wait_listening(port);
+    wait_listening(port, &mut fly);
     // The pose sits on sitl's setpoint (0, 0, 1): guidance asks for a hover.
     let o = Command::new("python3")
         .arg(&script)
