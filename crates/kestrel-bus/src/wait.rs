@@ -159,6 +159,16 @@ impl Spin {
     }
 }
 
+/// Event mode: [`Waiter::sleep_until`] spins (yielding every
+/// [`SPIN_YIELD_EVERY_NS`]) instead of sleeping when the deadline is at most
+/// this far ahead, ns. A timer wake-up on the 2-vCPU VM is late by 16–60 µs
+/// at p50 (`kestrel bench`'s timer lateness), so a shorter sleep ends later
+/// than spinning it out: io, after its command wait (which ends 20 µs,
+/// `kestrel::driver::realtime::RECEIPT_GUARD_NS`, before the plant tick
+/// with a spun tail), entered every tick that much late. Costs at most this much
+/// CPU per such sleep; longer sleeps are unchanged.
+pub const SHORT_SLEEP_SPIN_NS: u64 = 30_000;
+
 /// Event mode: the kernel block ends this long before the deadline, ns, and
 /// the rest is spent spinning on the queues. Covers the default 50 µs timer
 /// slack of `ppoll` plus the wake-up latency (measured: 80 µs still overshot
@@ -470,25 +480,44 @@ impl Waiter {
     /// Take every pending notification of the attached listeners without
     /// blocking.
     fn drain_notifications(&mut self) -> Result<(), WaitError> {
+        for p in &mut self.pollfds {
+            p.revents = 0;
+        }
         self.entries.iter().try_for_each(drain_listener)
     }
 
-    /// Block up to `slice_ns` (exact, ns) until a listener is notified, then
-    /// drain the notifications (non-blocking) so the next wait blocks again.
-    /// `Some(outcome)` ends the wait: a signal (`EINTR`) that is a
-    /// termination request gives [`WaitOutcome::Terminated`]; otherwise the
+    /// Block up to `slice_ns` (exact, ns) until a listener is notified.
+    /// `Some(outcome)` ends the wait: [`WaitOutcome::Ready`] if data is
+    /// queued after draining, a signal (`EINTR`) that is a termination
+    /// request gives [`WaitOutcome::Terminated`]; otherwise (`None`) the
     /// caller re-checks data and the deadline.
+    ///
+    /// The notifications that woke the previous block are drained here,
+    /// before blocking again, not right after the wake: `ppoll` is
+    /// level-triggered, so an undrained notification only makes the next
+    /// block return at once, and the drain (a non-blocking `recvfrom` until
+    /// it finds nothing: two system calls) is then off the path from the
+    /// wake to the caller's read of the sample. The queues are checked once
+    /// more after the drain (data whose notification it took).
     fn block_on_events(&mut self, slice_ns: u64) -> Result<Option<WaitOutcome>, WaitError> {
         if self.pollfds.len() != self.entries.len() {
             return Err(WaitError::EventsDisabled);
+        }
+        let mut drained = false;
+        for (e, p) in self.entries.iter().zip(&mut self.pollfds) {
+            if p.revents != 0 {
+                p.revents = 0;
+                drain_listener(e)?;
+                drained = true;
+            }
+        }
+        if drained && self.any_ready()? {
+            return Ok(Some(WaitOutcome::Ready));
         }
         let ts = libc::timespec {
             tv_sec: (slice_ns / 1_000_000_000) as libc::time_t,
             tv_nsec: (slice_ns % 1_000_000_000) as libc::c_long,
         };
-        for p in &mut self.pollfds {
-            p.revents = 0;
-        }
         // SAFETY: `pollfds` is a valid, writable array of `len` pollfd whose
         // descriptors belong to live listeners; `ts` is a valid timespec and
         // the signal mask pointer may be null. ppoll only writes `revents`.
@@ -519,14 +548,8 @@ impl Waiter {
                 reason: format!("ppoll failed: {err}"),
             });
         }
-        if rc == 0 {
-            return Ok(None);
-        }
-        for (e, p) in self.entries.iter().zip(&self.pollfds) {
-            if p.revents != 0 {
-                drain_listener(e)?;
-            }
-        }
+        // rc == 0: the slice ended. rc > 0: the woken entries keep their
+        // `revents`, drained at the next block.
         Ok(None)
     }
 
@@ -580,8 +603,14 @@ impl Waiter {
     /// [`WaitOutcome::Timeout`] when the deadline is reached or
     /// [`WaitOutcome::Terminated`] on SIGINT/SIGTERM. Event mode uses
     /// `clock_nanosleep(TIMER_ABSTIME)`, so there is no drift.
+    ///
+    /// Event mode sleeps, except when the deadline is at most
+    /// [`SHORT_SLEEP_SPIN_NS`] ahead: that short a wait is spun.
     pub fn sleep_until(&mut self, deadline_ns: u64) -> WaitOutcome {
         let spin_ns = match self.strategy {
+            WaitStrategy::Event if deadline_ns.saturating_sub(now_ns()) <= SHORT_SLEEP_SPIN_NS => {
+                u64::MAX
+            }
             WaitStrategy::Event => 0,
             WaitStrategy::Poll => u64::MAX,
             WaitStrategy::SleepSpin { spin_us } => u64::from(spin_us) * 1_000,
@@ -943,6 +972,49 @@ mod tests {
         }
     }
 
+    /// Voluntary context switches of the calling thread so far (a block in
+    /// the kernel counts one; a spin's `sched_yield` does not).
+    fn voluntary_switches() -> i64 {
+        // SAFETY: getrusage writes one rusage into the zeroed struct we own.
+        let mut u: libc::rusage = unsafe { core::mem::zeroed() };
+        // SAFETY: as above; RUSAGE_THREAD is the calling thread.
+        assert_eq!(unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut u) }, 0);
+        u.ru_nvcsw
+    }
+
+    #[test]
+    fn an_event_sleep_too_short_to_sleep_is_spun_and_a_long_one_sleeps() {
+        let inst = instance("short");
+        let b = Bus::open(&BusOptions::new(&inst, "n").with_events(true)).unwrap();
+        let mut w = b.waiter(WaitStrategy::Event).unwrap();
+        // Deadlines SHORT_SLEEP_SPIN_NS / 2 ahead: reached without blocking
+        // (a clock_nanosleep that far ahead blocks and counts a voluntary
+        // switch every time). A rare block for another reason is tolerated.
+        let mut blocked = 0;
+        for _ in 0..20 {
+            let before = voluntary_switches();
+            let d = now_ns() + SHORT_SLEEP_SPIN_NS / 2;
+            assert_eq!(w.sleep_until(d), WaitOutcome::Timeout);
+            assert!(now_ns() >= d, "returned before the deadline");
+            blocked += i32::from(voluntary_switches() > before);
+        }
+        assert!(
+            blocked <= 2,
+            "{blocked} of 20 short sleeps blocked in the kernel"
+        );
+        // 2 ms ahead: a real sleep, every time.
+        for _ in 0..3 {
+            let before = voluntary_switches();
+            let d = now_ns() + 2_000_000;
+            assert_eq!(w.sleep_until(d), WaitOutcome::Timeout);
+            assert!(now_ns() >= d);
+            assert!(
+                voluntary_switches() > before,
+                "a 2 ms event-mode sleep did not sleep"
+            );
+        }
+    }
+
     #[test]
     fn data_before_deadline_is_ready() {
         let inst = instance("ready");
@@ -976,6 +1048,18 @@ mod tests {
             });
             assert_eq!(out, Some(WaitOutcome::Ready));
             assert_eq!(subs[0].latest().unwrap().map(|m| m.tick), Some(7));
+            // The sample is taken; its notification, left for the next
+            // block, is drained there: the next wait really blocks (a
+            // stale one would make every ppoll return at once, no sleep).
+            let before = voluntary_switches();
+            assert_eq!(
+                w.wait_until(now_ns() + 2_000_000).unwrap(),
+                WaitOutcome::Timeout
+            );
+            assert!(
+                voluntary_switches() > before,
+                "the wait after a wake never blocked"
+            );
         }
     }
 

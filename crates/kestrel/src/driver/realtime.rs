@@ -213,7 +213,14 @@ pub fn run<N: Node + ?Sized, O: Observer>(
 /// answering command at the publish time + the last observed answer delay.
 #[derive(Debug)]
 pub struct SpinSchedule {
+    /// The waiter io enters its plant ticks with: the scheduled spin's
+    /// (`sleep_spin`), or an event waiter that spins out a remainder too
+    /// short to sleep ([`kestrel_bus::wait::SHORT_SLEEP_SPIN_NS`]: the
+    /// command wait ends [`RECEIPT_GUARD_NS`] before the tick); `None` with
+    /// `poll` (the pacer's own sleep).
     tick: Option<kestrel_bus::Waiter>,
+    /// `sleep_spin`: io spins into the ticks that sample the IMU.
+    scheduled: bool,
     imu_period_ticks: u64,
     last_imu_tick: Option<u64>,
     imu_published_ns: Option<u64>,
@@ -228,12 +235,16 @@ impl SpinSchedule {
 
     fn new(env: &Env<'_>) -> anyhow::Result<Self> {
         let strategy = crate::process::wait_strategy(env.cfg);
+        let scheduled = matches!(strategy, kestrel_bus::WaitStrategy::SleepSpin { .. });
         let tick = match strategy {
-            kestrel_bus::WaitStrategy::SleepSpin { .. } => Some(env.bus.waiter(strategy)?),
-            _ => None,
+            kestrel_bus::WaitStrategy::SleepSpin { .. } | kestrel_bus::WaitStrategy::Event => {
+                Some(env.bus.waiter(strategy)?)
+            }
+            kestrel_bus::WaitStrategy::Poll => None,
         };
         Ok(Self {
             tick,
+            scheduled,
             imu_period_ticks: env.cfg.imu_period_ticks().max(1),
             last_imu_tick: None,
             imu_published_ns: None,
@@ -270,7 +281,7 @@ impl SpinSchedule {
 
     /// Whether the spin is on and plant tick `k` samples the IMU.
     fn spins_into(&self, k: u64) -> bool {
-        self.tick.is_some()
+        self.scheduled
             && self
                 .last_imu_tick
                 .is_none_or(|l| k >= l + self.imu_period_ticks)
@@ -291,10 +302,13 @@ impl SpinSchedule {
         deadline_ns.saturating_sub(RECEIPT_GUARD_NS + margin)
     }
 
-    /// Wait for plant tick `k`: spin into it if it samples the IMU (the
-    /// pacer then sees its deadline reached on time), else the pacer's sleep.
+    /// Wait for plant tick `k`: with `sleep_spin` spin into it if it
+    /// samples the IMU (the pacer then sees its deadline reached on time);
+    /// with `event` the event waiter's sleep (a remainder of at most
+    /// [`kestrel_bus::wait::SHORT_SLEEP_SPIN_NS`] spun); else the pacer's
+    /// sleep.
     fn wait_tick(&mut self, k: u64, pacer: &mut kestrel_rt::Pacer) -> kestrel_rt::Tick {
-        let spin = self.spins_into(k);
+        let spin = self.spins_into(k) || !self.scheduled;
         match self.tick.as_mut() {
             Some(w) if spin => pacer.wait_next_with(&mut SpinClock(w)),
             _ => pacer.wait_next(),
@@ -302,8 +316,9 @@ impl SpinSchedule {
     }
 }
 
-/// The pacer's clock with a sleep-spin waiter's sleep: sleep to the margin
-/// before the deadline, then spin onto it.
+/// The pacer's clock with a waiter's sleep ([`kestrel_bus::Waiter::sleep_until`]):
+/// `sleep_spin` sleeps to the margin before the deadline, then spins onto
+/// it; `event` sleeps, spinning only a remainder too short to sleep.
 struct SpinClock<'a>(&'a mut kestrel_bus::Waiter);
 
 impl kestrel_rt::Clock for SpinClock<'_> {
