@@ -38,8 +38,10 @@
 //! uses them: it `ppoll`s the listeners' file descriptors with the exact
 //! remaining time (ns `timespec`, hrtimer), ends the block
 //! [`EVENT_SPIN_TAIL_NS`] before the deadline and spins on the queues for
-//! that last part, then drains the notifications with a non-blocking
-//! `try_wait`.
+//! that last part. The notifications that woke a block are drained with a
+//! non-blocking `try_wait` just before the next block, not between the wake
+//! and the caller's read of the sample. A [`Waiter::sleep_until`] of at most
+//! [`SHORT_SLEEP_SPIN_NS`] is spun (a timer wake-up is later than that).
 
 use crate::subscriber::{Probe, Subscriber};
 use crate::time::{latch_termination, now_ns, termination_requested};
