@@ -8,7 +8,7 @@
 //! - otherwise the test that needs it returns early with a `SKIPPED` line
 //!   (captured by the harness), **and** the test named for the prerequisite
 //!   (`prerequisite_<name>`, one per test binary that needs it, built with
-//!   [`assert_present`]) fails with the same message: the skip is visible as
+//!   [`Prerequisite::assert_present`]) fails with the same message: the skip is visible as
 //!   a failed test in the summary a person reads.
 //!
 //! One source file, used by the root system tests (`kestrel_system_tests::prereq`)

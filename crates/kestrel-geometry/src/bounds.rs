@@ -1,6 +1,6 @@
 //! The allowed range of a numeric parameter, stated once next to the struct
 //! that owns it and shared by the parameter crates (control, plant): a
-//! [`Bounds`] built with [`bounds!`](crate::bounds) quotes in its message
+//! [`Bounds`] built with [`bounds!`](macro@crate::bounds) quotes in its message
 //! exactly the numbers it checks.
 
 /// A value outside its [`Bounds`] (or not finite).
@@ -16,7 +16,7 @@ pub struct OutOfBounds {
 
 /// The allowed range of one parameter, stated once next to the struct that owns it
 /// (e.g. `kestrel_control::mixer::ARM_LENGTH_M`, `kestrel_plant::vehicle::MASS_KG`); values
-/// must also be finite. Build it with [`bounds!`](crate::bounds) so that the message quotes exactly
+/// must also be finite. Build it with [`bounds!`](macro@crate::bounds) so that the message quotes exactly
 /// the numbers checked.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Bounds {

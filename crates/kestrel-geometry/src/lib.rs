@@ -17,7 +17,7 @@
 //! - [`exp`]: exponential map and rotation angle (7)–(8);
 //! - [`orthonormal`]: orthonormality defect and the two re-orthonormalisations (the cheap
 //!   Newton–Schulz step of the plant's integrator, the exact SVD projection);
-//! - [`bounds`]: the allowed range of a numeric parameter ([`Bounds`], [`bounds!`]), shared by
+//! - [`bounds`](mod@crate::bounds): the allowed range of a numeric parameter ([`Bounds`], [`bounds!`]), shared by
 //!   the parameter structs of both crates (not geometry, but the one crate below both).
 //!
 //! The numerics are pinned: the plant's trajectory and the lockstep = `kestrel sim` identity

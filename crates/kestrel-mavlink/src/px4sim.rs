@@ -191,7 +191,7 @@ impl Px4SimCodec {
         }
     }
 
-    /// Realtime mode ([`Px4SimCodec::follow_world_time`]): ticks follow
+    /// Realtime mode (`Px4SimCodec::follow_world_time`): ticks follow
     /// `time_usec` and may skip (a free-running simulator's missed steps).
     pub fn set_follow_world_time(&mut self, on: bool) {
         self.follow_world_time = on;

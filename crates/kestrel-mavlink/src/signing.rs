@@ -4,7 +4,7 @@
 //! 10 µs units since 2015-01-01, per-stream replay protection keyed by
 //! link id, system id and component id).
 //!
-//! Without feature `signing` a [`FrameSigner`] cannot be built (the config
+//! Without feature `signing` a `FrameSigner` cannot be built (the config
 //! validations refuse a key), so the fallbacks below are never reached.
 
 use mavlink::MavlinkVersion;

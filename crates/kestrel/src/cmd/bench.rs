@@ -112,7 +112,7 @@ pub struct BenchArgs {
     /// Also write the JSON report (schema kestrel.bench.v1) to FILE.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
-    /// Output directory (default: runs/bench-<unix time>).
+    /// Output directory (default: `runs/bench-<unix time>`).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
 }

@@ -69,7 +69,7 @@ pub struct FlyArgs {
     /// Override scenario.duration_s (simulated seconds of flight).
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub duration_s: Option<f64>,
-    /// Run folder (default: a new runs/<UTC time>-<instance>/).
+    /// Run folder (default: a new `runs/<UTC time>-<instance>/`).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Override stack.instance (bus instance name; use a unique one per parallel run).

@@ -11,13 +11,13 @@
 //! its period that brings none of its inputs; the stage before it knows
 //! that from what it published itself and flags its ack
 //! [`ack_flags::NEXT_IDLE`]: the idle node drops that ack without stepping,
-//! and the stage after it ([`AckMarker`]) goes on from it — one hand-over
+//! and the stage after it (`AckMarker`) goes on from it — one hand-over
 //! fewer, and the same calls with effect as the in-process driver, which
 //! still calls the idle step.
 //!
 //! Waiting polls the queue with `std::thread::yield_now()` between polls (an
 //! event wake-up costs tens of µs on a small VM, a yield a few); the stage
-//! that is next (its predecessor's own marker has arrived, [`wait_turn`])
+//! that is next (its predecessor's own marker has arrived, `wait_turn`)
 //! spins instead, for at most [`NEXT_SPIN_NS`], and a spin that runs out
 //! (the holder is not running: a loaded machine) stops spinning for
 //! [`SPIN_BACKOFF_TURNS`] turns. Quiet, this cut the 30 s paper flight from

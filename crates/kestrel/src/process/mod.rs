@@ -1,6 +1,6 @@
 //! The flight processes (io, attitude, guidance, vision, and the optional
 //! telemetry): each is a node of `kestrel_nodes::tasks` + a driver of
-//! [`crate::driver`] + its [`BusPorts`], glue of a few dozen lines.
+//! [`crate::driver`] + its [`BusPorts`](crate::driver::ports::BusPorts), glue of a few dozen lines.
 //!
 //! | process | module | waits on | runs | publishes |
 //! |---|---|---|---|---|

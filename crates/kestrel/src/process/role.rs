@@ -15,7 +15,7 @@ pub enum Role {
     /// Pose source: the simulated camera, MAVLink ingest or a replay (`[vision] source`).
     Vision,
     /// Optional MAVLink ground-station link (`[telemetry] enabled`; see
-    /// [`telemetry`]): listens to the flight topics, publishes operator
+    /// [`telemetry`](super::telemetry)): listens to the flight topics, publishes operator
     /// setpoints; never in the attitude loop's path.
     Telemetry,
 }
